@@ -1,0 +1,557 @@
+"""The operator registry: SPH Laplacian (viscosity-term) models and gradients.
+
+One copy of every formula.  The patch test (:mod:`harness.cases.patch`) and
+the ISPH solver call these functions and nothing else.
+
+Notation used in every docstring below (Zheng, Ma & Shao 2018, Section 2):
+``r_ij = r_i - r_j``, ``x = r_j - r_i = -r_ij``, ``u_ij = u_i - u_j``,
+``V_j = m_j / rho_j``, ``grad_i W_ij = F(r) r_ij`` with ``F = (dW/dr)/r``
+(negative inside the support), and the regularised pair weight
+
+    w_ij = V_j F(r) r^2 / (r^2 + eta^2) = V_j (r_ij . grad_i W_ij) / (r^2 + eta^2).
+
+Two moments of that weight appear in the corrected models:
+
+    M_i  = sum_j w_ij x x^T         (d x d; Eq. 19's matrix is -M_i)
+    tr M = sum_j w_ij r^2           (Eq. 17's H_bb, negative, ~ -d on a lattice)
+
+Taylor expansion u_j = u_i + g.x + x^T H x / 2 + O(x^3) gives
+
+    2 sum_j w_ij u_ij = -2 g . sum_j w_ij x - sum_j w_ij x^T H x,
+
+and since  int F x x^T dV = -I  (integrate x . grad W by parts), the last term
+tends to tr H = lap u: that is VISC-01 (Eq. 15).  VISC-03 removes the first
+term with the corrected gradient and rescales by -d / tr M; VISC-04 replaces
+the isotropic factor by the full M^{-1}.  Because all of them share the same
+w_ij (the same eta, Eq. 19's sums included), VISC-03 and VISC-04 coincide to
+round-off on a symmetric lattice, as Section 4.4 of the paper states.
+
+``eta`` defaults to ``ETA_FACTOR * h`` (0.01 h) in every model.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+from numba import njit, prange
+
+from .kernels import kernel_eval, kernel_f, kernel_id, support_radius
+from .neighbours import Neighbours, find_neighbours
+
+#: default regularisation eta = ETA_FACTOR * h, used by every model
+ETA_FACTOR = 0.01
+
+
+# --------------------------------------------------------------------------
+# small dense helpers (d = 2 or 3)
+# --------------------------------------------------------------------------
+@njit(cache=True)
+def _inverse_sym(m, d, out):
+    """Inverse of the symmetric d x d moment matrix ``m`` into ``out``.
+
+    Returns False when m is (nearly) singular -- fewer than d independent
+    neighbour directions -- in which case ``out`` holds the isotropic
+    inverse d / tr(m) * I instead, i.e. the correction is switched off.
+    """
+    tr = 0.0
+    for a in range(d):
+        tr += m[a, a]
+    if d == 2:
+        det = m[0, 0] * m[1, 1] - m[0, 1] * m[1, 0]
+        scale = (tr / 2.0) ** 2
+        if tr != 0.0 and abs(det) > 1e-10 * scale:
+            out[0, 0] = m[1, 1] / det
+            out[1, 1] = m[0, 0] / det
+            out[0, 1] = -m[0, 1] / det
+            out[1, 0] = -m[1, 0] / det
+            return True
+    else:
+        c00 = m[1, 1] * m[2, 2] - m[1, 2] * m[2, 1]
+        c01 = m[1, 2] * m[2, 0] - m[1, 0] * m[2, 2]
+        c02 = m[1, 0] * m[2, 1] - m[1, 1] * m[2, 0]
+        det = m[0, 0] * c00 + m[0, 1] * c01 + m[0, 2] * c02
+        scale = abs(tr / 3.0) ** 3
+        if tr != 0.0 and abs(det) > 1e-10 * scale:
+            out[0, 0] = c00 / det
+            out[1, 0] = c01 / det
+            out[2, 0] = c02 / det
+            out[0, 1] = (m[0, 2] * m[2, 1] - m[0, 1] * m[2, 2]) / det
+            out[1, 1] = (m[0, 0] * m[2, 2] - m[0, 2] * m[2, 0]) / det
+            out[2, 1] = (m[0, 1] * m[2, 0] - m[0, 0] * m[2, 1]) / det
+            out[0, 2] = (m[0, 1] * m[1, 2] - m[0, 2] * m[1, 1]) / det
+            out[1, 2] = (m[0, 2] * m[1, 0] - m[0, 0] * m[1, 2]) / det
+            out[2, 2] = (m[0, 0] * m[1, 1] - m[0, 1] * m[1, 0]) / det
+            return True
+    for a in range(d):
+        for b in range(d):
+            out[a, b] = 0.0
+        out[a, a] = d / tr if tr != 0.0 else 0.0
+    return False
+
+
+# --------------------------------------------------------------------------
+# Laplacian models: one compiled pair loop each, same signature
+#   (pos, vals, vol, h, kid, eta2, indptr, indices, rows, out)
+# --------------------------------------------------------------------------
+@njit(parallel=True, cache=True)
+def _visc01(pos, vals, vol, h, kid, eta2, indptr, indices, rows, out):
+    d = pos.shape[1]
+    k = vals.shape[1]
+    for t in prange(rows.size):
+        i = rows[t]
+        acc = np.zeros(k)
+        for p in range(indptr[i], indptr[i + 1]):
+            j = indices[p]
+            r2 = 0.0
+            for a in range(d):
+                dx = pos[j, a] - pos[i, a]
+                r2 += dx * dx
+            w = vol[j] * kernel_f(kid, math.sqrt(r2), h, d) * r2 / (r2 + eta2)
+            for c in range(k):
+                acc[c] += w * (vals[i, c] - vals[j, c])
+        for c in range(k):
+            out[i, c] = 2.0 * acc[c]
+
+
+@njit(parallel=True, cache=True)
+def _visc02(pos, vals, vol, h, kid, eta2, indptr, indices, rows, out):
+    d = pos.shape[1]
+    k = vals.shape[1]
+    for t in prange(rows.size):
+        i = rows[t]
+        acc = np.zeros(k)
+        for p in range(indptr[i], indptr[i + 1]):
+            j = indices[p]
+            r2 = 0.0
+            for a in range(d):
+                dx = pos[j, a] - pos[i, a]
+                r2 += dx * dx
+            r = math.sqrt(r2)
+            d2w = kernel_eval(kid, r, h, d)[2]
+            lapw = d2w + (d - 1) * kernel_f(kid, r, h, d)
+            for c in range(k):
+                acc[c] += vol[j] * lapw * (vals[j, c] - vals[i, c])
+        for c in range(k):
+            out[i, c] = acc[c]
+
+
+@njit(parallel=True, cache=True)
+def _visc02_printed(pos, vals, vol, h, kid, eta2, indptr, indices, rows, out):
+    d = pos.shape[1]
+    k = vals.shape[1]
+    for t in prange(rows.size):
+        i = rows[t]
+        acc = np.zeros(k)
+        for p in range(indptr[i], indptr[i + 1]):
+            j = indices[p]
+            r2 = 0.0
+            for a in range(d):
+                dx = pos[j, a] - pos[i, a]
+                r2 += dx * dx
+            r = math.sqrt(r2)
+            fac = kernel_eval(kid, r, h, d)[2] - kernel_f(kid, r, h, d)
+            for c in range(k):
+                acc[c] += vol[j] * fac * (vals[i, c] - vals[j, c])
+        for c in range(k):
+            out[i, c] = acc[c]
+
+
+@njit(parallel=True, cache=True)
+def _visc03(pos, vals, vol, h, kid, eta2, indptr, indices, rows, out):
+    d = pos.shape[1]
+    k = vals.shape[1]
+    for t in prange(rows.size):
+        i = rows[t]
+        m = np.zeros((d, d))
+        b = np.zeros(d)
+        s = np.zeros(k)
+        rhs = np.zeros((d, k))
+        x = np.empty(d)
+        for p in range(indptr[i], indptr[i + 1]):
+            j = indices[p]
+            r2 = 0.0
+            for a in range(d):
+                x[a] = pos[j, a] - pos[i, a]
+                r2 += x[a] * x[a]
+            w = vol[j] * kernel_f(kid, math.sqrt(r2), h, d) * r2 / (r2 + eta2)
+            for a in range(d):
+                b[a] += w * x[a]
+                for bb in range(d):
+                    m[a, bb] += w * x[a] * x[bb]
+            for c in range(k):
+                du = vals[j, c] - vals[i, c]
+                s[c] -= w * du
+                for a in range(d):
+                    rhs[a, c] += w * du * x[a]
+        tr = 0.0
+        for a in range(d):
+            tr += m[a, a]
+        if tr == 0.0:
+            for c in range(k):
+                out[i, c] = 0.0
+            continue
+        minv = np.empty((d, d))
+        _inverse_sym(m, d, minv)
+        for c in range(k):
+            # corrected gradient g = M^{-1} rhs (Eqs. 18-19); g . b removes
+            # the first-order Taylor term from the VISC-01 sum
+            gb = 0.0
+            for a in range(d):
+                ga = 0.0
+                for bb in range(d):
+                    ga += minv[a, bb] * rhs[bb, c]
+                gb += ga * b[a]
+            out[i, c] = -d / tr * (2.0 * s[c] + 2.0 * gb)
+
+
+@njit(parallel=True, cache=True)
+def _visc04(pos, vals, vol, h, kid, eta2, indptr, indices, rows, out):
+    d = pos.shape[1]
+    k = vals.shape[1]
+    for t in prange(rows.size):
+        i = rows[t]
+        m = np.zeros((d, d))
+        tt = np.zeros((d, d, k))
+        x = np.empty(d)
+        for p in range(indptr[i], indptr[i + 1]):
+            j = indices[p]
+            r2 = 0.0
+            for a in range(d):
+                x[a] = pos[j, a] - pos[i, a]
+                r2 += x[a] * x[a]
+            q = vol[j] * kernel_f(kid, math.sqrt(r2), h, d) / (r2 + eta2)
+            for a in range(d):
+                for bb in range(a, d):
+                    qxx = q * x[a] * x[bb]
+                    m[a, bb] += qxx * r2
+                    for c in range(k):
+                        tt[a, bb, c] += qxx * (vals[i, c] - vals[j, c])
+        for a in range(d):
+            for bb in range(a):
+                m[a, bb] = m[bb, a]
+        if m[0, 0] == 0.0:
+            for c in range(k):
+                out[i, c] = 0.0
+            continue
+        minv = np.empty((d, d))
+        _inverse_sym(m, d, minv)
+        for c in range(k):
+            acc = 0.0
+            for a in range(d):
+                acc += minv[a, a] * tt[a, a, c]
+                for bb in range(a + 1, d):
+                    acc += 2.0 * minv[a, bb] * tt[a, bb, c]
+            out[i, c] = -2.0 * acc
+
+
+@dataclass(frozen=True)
+class Model:
+    """A registered Laplacian model."""
+
+    name: str
+    equation: str
+    summary: str
+    loop: Callable
+    public: bool = True
+
+
+_REGISTRY: dict[str, Model] = {}
+
+
+def register(model: Model) -> None:
+    """Add a model to the registry (see README, 'Adding a viscosity model')."""
+    if model.name in _REGISTRY:
+        raise ValueError(f"model {model.name!r} is already registered")
+    _REGISTRY[model.name] = model
+
+
+register(Model(
+    "VISC-01", "Eq. 15",
+    "Morris (1997) / Cummins & Rudman (1999) hybrid: 2 sum V_j u_ij (r_ij.grad W)/(r^2+eta^2)",
+    _visc01))
+register(Model(
+    "VISC-02", "Eq. 16 (consistent form)",
+    "Gotoh et al. (2014) direct form: sum V_j (u_j - u_i) (W'' + (d-1) W'/r)",
+    _visc02))
+register(Model(
+    "VISC-03", "Eqs. 17-19 (prefactor -d/H_bb)",
+    "Schwaiger (2008): -d/tr(M) [VISC-01 sum + 2 (corrected grad u) . sum w_ij x]",
+    _visc03))
+register(Model(
+    "VISC-04", "Eqs. 19-20",
+    "Oger et al. (2007) renormalised: 2 sum V_j u_ij (r_ij . Gamma grad W)/(r^2+eta^2)",
+    _visc04))
+register(Model(
+    "VISC-02-printed", "Eq. 16 as printed",
+    "Eq. 16 exactly as printed: sum V_j (u_i - u_j)(W'' - W'/r); inconsistent "
+    "(tends to -2 lap u in 2D), kept only to show the misprint",
+    _visc02_printed, public=False))
+
+#: names of the public viscosity models (documented variants excluded)
+MODELS: tuple[str, ...] = tuple(m.name for m in _REGISTRY.values() if m.public)
+#: every registered name, variants included
+ALL_MODELS: tuple[str, ...] = tuple(_REGISTRY)
+
+
+def get_model(name: str) -> Model:
+    """The registered model ``name``; ValueError listing the known ones otherwise."""
+    try:
+        return _REGISTRY[name]
+    except KeyError:
+        raise ValueError(
+            f"unknown viscosity model {name!r}; known models: {', '.join(_REGISTRY)}"
+        ) from None
+
+
+# --------------------------------------------------------------------------
+# public API
+# --------------------------------------------------------------------------
+def _prepare(pos, values, volume, h, kernel, eta, neighbours, targets):
+    pos = np.ascontiguousarray(pos, dtype=np.float64)
+    if pos.ndim != 2 or pos.shape[1] not in (2, 3):
+        raise ValueError(f"pos must have shape (N, 2) or (N, 3), got {pos.shape}")
+    n = pos.shape[0]
+    vals = np.asarray(values, dtype=np.float64)
+    if vals.ndim not in (1, 2) or vals.shape[0] != n:
+        raise ValueError(f"values must have shape ({n},) or ({n}, k) to match pos, "
+                         f"got {vals.shape}")
+    scalar = vals.ndim == 1
+    vals = np.ascontiguousarray(vals.reshape(n, 1) if scalar else vals)
+    vol = np.broadcast_to(np.asarray(volume, dtype=np.float64), (n,))
+    vol = np.ascontiguousarray(vol)
+    h = float(h)
+    if not h > 0:
+        raise ValueError(f"smoothing length h must be positive, got {h}")
+    kid = kernel_id(kernel)
+    eta = ETA_FACTOR * h if eta is None else float(eta)
+    radius = support_radius(kernel, h)
+    if neighbours is None:
+        neighbours = find_neighbours(pos, radius, targets)
+    elif not isinstance(neighbours, Neighbours):
+        raise TypeError("neighbours must be a harness.neighbours.Neighbours")
+    elif neighbours.radius < radius * (1 - 1e-12):
+        raise ValueError(
+            f"neighbour radius {neighbours.radius} is smaller than the kernel "
+            f"support {radius}")
+    if targets is None:
+        rows = np.arange(n, dtype=np.int64)
+    else:
+        targets = np.asarray(targets)
+        rows = (np.flatnonzero(targets) if targets.dtype == bool
+                else targets.astype(np.int64).ravel())
+    return pos, vals, scalar, vol, h, kid, eta, neighbours, rows
+
+
+def _finish(out, rows, scalar):
+    if rows.size != out.shape[0]:
+        mask = np.ones(out.shape[0], dtype=bool)
+        mask[rows] = False
+        out[mask] = np.nan
+    return out[:, 0] if scalar else out
+
+
+def laplacian(model, pos, values, volume, h, *, kernel="cubic", eta=None,
+              neighbours=None, targets=None):
+    """Laplacian of ``values`` at every particle by the registered ``model``.
+
+    ``values`` is (N,) or (N, k) -- a velocity field gives its viscous term
+    component-wise; ``volume`` is V = m/rho, a scalar or (N,).  ``neighbours``
+    is a :class:`~harness.neighbours.Neighbours` whose radius covers the
+    kernel support (built here when omitted).  With ``targets`` (bool mask or
+    indices) only those particles are evaluated (all others act as
+    neighbours) and the rest of the result is NaN.  A particle with no
+    neighbours gets 0.
+    """
+    m = get_model(model)
+    pos, vals, scalar, vol, h, kid, eta, nb, rows = _prepare(
+        pos, values, volume, h, kernel, eta, neighbours, targets)
+    out = np.zeros_like(vals)
+    m.loop(pos, vals, vol, h, kid, eta * eta, nb.indptr, nb.indices, rows, out)
+    return _finish(out, rows, scalar)
+
+
+@njit(parallel=True, cache=True)
+def _gradient_corrected(pos, vals, vol, h, kid, eta2, indptr, indices, rows, out):
+    d = pos.shape[1]
+    k = vals.shape[1]
+    for t in prange(rows.size):
+        i = rows[t]
+        m = np.zeros((d, d))
+        rhs = np.zeros((d, k))
+        x = np.empty(d)
+        for p in range(indptr[i], indptr[i + 1]):
+            j = indices[p]
+            r2 = 0.0
+            for a in range(d):
+                x[a] = pos[j, a] - pos[i, a]
+                r2 += x[a] * x[a]
+            w = vol[j] * kernel_f(kid, math.sqrt(r2), h, d) * r2 / (r2 + eta2)
+            for a in range(d):
+                for bb in range(d):
+                    m[a, bb] += w * x[a] * x[bb]
+                for c in range(k):
+                    rhs[a, c] += w * (vals[j, c] - vals[i, c]) * x[a]
+        minv = np.empty((d, d))
+        _inverse_sym(m, d, minv)
+        for c in range(k):
+            for a in range(d):
+                g = 0.0
+                for bb in range(d):
+                    g += minv[a, bb] * rhs[bb, c]
+                out[i, c, a] = g
+
+
+@njit(parallel=True, cache=True)
+def _gradient_plain(pos, vals, vol, h, kid, eta2, indptr, indices, rows, out):
+    d = pos.shape[1]
+    k = vals.shape[1]
+    for t in prange(rows.size):
+        i = rows[t]
+        for p in range(indptr[i], indptr[i + 1]):
+            j = indices[p]
+            r2 = 0.0
+            for a in range(d):
+                dx = pos[i, a] - pos[j, a]
+                r2 += dx * dx
+            f = vol[j] * kernel_f(kid, math.sqrt(r2), h, d)
+            for a in range(d):
+                dwa = f * (pos[i, a] - pos[j, a])
+                for c in range(k):
+                    out[i, c, a] += vals[j, c] * dwa
+
+
+def gradient(pos, values, volume, h, *, corrected=True, kernel="cubic", eta=None,
+             neighbours=None, targets=None):
+    """Gradient of ``values``: shape (N, d) for scalar values, (N, k, d) otherwise.
+
+    ``corrected=True``: Eqs. 18-19, sum_j V_j (u_j - u_i) Gamma_i grad_i W_ij
+    with Eq. 18's missing V_j restored and the pair weight regularised like
+    every other operator (r^2/(r^2+eta^2)); exact for linear fields on any
+    layout.  Written as M_i^{-1} sum_j w_ij (u_j - u_i) x, since Gamma_i = -M_i^{-1}.
+    ``corrected=False``: Eq. 2 as printed, sum_j V_j u_j grad_i W_ij.
+    """
+    pos, vals, scalar, vol, h, kid, eta, nb, rows = _prepare(
+        pos, values, volume, h, kernel, eta, neighbours, targets)
+    out = np.zeros((pos.shape[0], vals.shape[1], pos.shape[1]))
+    loop = _gradient_corrected if corrected else _gradient_plain
+    loop(pos, vals, vol, h, kid, eta * eta, nb.indptr, nb.indices, rows, out)
+    out = _finish(out, rows, False)
+    return out[:, 0, :] if scalar else out
+
+
+@njit(parallel=True, cache=True)
+def _divergence(pos, vals, vol, h, kid, eta2, indptr, indices, rows, out):
+    d = pos.shape[1]
+    for t in prange(rows.size):
+        i = rows[t]
+        acc = 0.0
+        for p in range(indptr[i], indptr[i + 1]):
+            j = indices[p]
+            r2 = 0.0
+            udotr = 0.0
+            for a in range(d):
+                rij = pos[i, a] - pos[j, a]
+                r2 += rij * rij
+                udotr += (vals[i, a] - vals[j, a]) * rij
+            acc += vol[j] * kernel_f(kid, math.sqrt(r2), h, d) * udotr
+        out[i, 0] = -acc
+
+
+def divergence(pos, velocity, volume, h, *, kernel="cubic", neighbours=None,
+               targets=None):
+    """Eq. 4 with constant density: div u_i = -sum_j V_j u_ij . grad_i W_ij."""
+    pos, vals, _, vol, h, kid, eta, nb, rows = _prepare(
+        pos, velocity, volume, h, kernel, 0.0, neighbours, targets)
+    if vals.shape[1] != pos.shape[1]:
+        raise ValueError("velocity must have one component per dimension")
+    out = np.zeros((pos.shape[0], 1))
+    _divergence(pos, vals, vol, h, kid, 0.0, nb.indptr, nb.indices, rows, out)
+    return _finish(out, rows, True)
+
+
+@njit(parallel=True, cache=True)
+def _pressure_gradient(pos, vals, vol, h, kid, eta2, indptr, indices, rows, out):
+    d = pos.shape[1]
+    for t in prange(rows.size):
+        i = rows[t]
+        for p in range(indptr[i], indptr[i + 1]):
+            j = indices[p]
+            r2 = 0.0
+            for a in range(d):
+                rij = pos[i, a] - pos[j, a]
+                r2 += rij * rij
+            f = vol[j] * kernel_f(kid, math.sqrt(r2), h, d) * (vals[i, 0] + vals[j, 0])
+            for a in range(d):
+                out[i, a] += f * (pos[i, a] - pos[j, a])
+
+
+def pressure_gradient(pos, pressure, volume, h, *, kernel="cubic", neighbours=None,
+                      targets=None):
+    """Eq. 3 with constant density rho: grad P_i = sum_j V_j (P_i + P_j) grad_i W_ij."""
+    pos, vals, _, vol, h, kid, eta, nb, rows = _prepare(
+        pos, pressure, volume, h, kernel, 0.0, neighbours, targets)
+    out = np.zeros((pos.shape[0], pos.shape[1]))
+    _pressure_gradient(pos, vals, vol, h, kid, 0.0, nb.indptr, nb.indices, rows, out)
+    return _finish(out, rows, False)
+
+
+@njit(parallel=True, cache=True)
+def _interpolate(pos, vals, vol, h, kid, eta2, indptr, indices, rows, out):
+    d = pos.shape[1]
+    k = vals.shape[1]
+    for t in prange(rows.size):
+        i = rows[t]
+        w0 = vol[i] * kernel_eval(kid, 0.0, h, d)[0]
+        for c in range(k):
+            out[i, c] = w0 * vals[i, c]
+        for p in range(indptr[i], indptr[i + 1]):
+            j = indices[p]
+            r2 = 0.0
+            for a in range(d):
+                dx = pos[i, a] - pos[j, a]
+                r2 += dx * dx
+            w = vol[j] * kernel_eval(kid, math.sqrt(r2), h, d)[0]
+            for c in range(k):
+                out[i, c] += w * vals[j, c]
+
+
+def interpolate(pos, values, volume, h, *, kernel="cubic", neighbours=None,
+                targets=None):
+    """Eq. 1: f_i = sum_j V_j f_j W_ij, the self term j = i included."""
+    pos, vals, scalar, vol, h, kid, eta, nb, rows = _prepare(
+        pos, values, volume, h, kernel, 0.0, neighbours, targets)
+    out = np.zeros_like(vals)
+    _interpolate(pos, vals, vol, h, kid, 0.0, nb.indptr, nb.indices, rows, out)
+    return _finish(out, rows, scalar)
+
+
+def moment_trace(pos, volume, h, *, kernel="cubic", eta=None, neighbours=None,
+                 targets=None):
+    """H_bb of Eq. 17 per particle: sum_j w_ij r_ij^2 (about -d on a lattice).
+
+    Exposed so tests and the formula audit can show that the printed
+    prefactor H_bb^{-1}/kappa is not unity on a lattice while -kappa/H_bb is.
+    """
+    pos, _, _, vol, h, kid, eta, nb, rows = _prepare(
+        pos, np.zeros(len(pos)), volume, h, kernel, eta, neighbours, targets)
+    out = np.zeros((pos.shape[0], 1))
+    _moment_trace(pos, vol, h, kid, eta * eta, nb.indptr, nb.indices, rows, out)
+    return _finish(out, rows, True)
+
+
+@njit(parallel=True, cache=True)
+def _moment_trace(pos, vol, h, kid, eta2, indptr, indices, rows, out):
+    d = pos.shape[1]
+    for t in prange(rows.size):
+        i = rows[t]
+        acc = 0.0
+        for p in range(indptr[i], indptr[i + 1]):
+            j = indices[p]
+            r2 = 0.0
+            for a in range(d):
+                dx = pos[j, a] - pos[i, a]
+                r2 += dx * dx
+            acc += vol[j] * kernel_f(kid, math.sqrt(r2), h, d) * r2 / (r2 + eta2) * r2
+        out[i, 0] = acc

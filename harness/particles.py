@@ -1,0 +1,38 @@
+"""Particle layouts: lattices, padding layers and quasi-random perturbation."""
+from __future__ import annotations
+
+import numpy as np
+from scipy.stats import qmc
+
+
+def lattice(n, dim=2, pad=0, lo=0.0, hi=1.0):
+    """Cell-centred lattice of n^dim particles on [lo, hi]^dim plus ``pad`` layers.
+
+    Returns (pos, inside): positions (M, dim) and a boolean mask of the n^dim
+    particles whose sites lie in the box (the padding layers are outside).
+    Spacing dx = (hi - lo)/n; site centres at lo + (i + 1/2) dx.
+    """
+    if n < 1:
+        raise ValueError(f"n must be >= 1, got {n}")
+    dx = (hi - lo) / n
+    idx = np.arange(-pad, n + pad)
+    axes = [lo + (idx + 0.5) * dx] * dim
+    grids = np.meshgrid(*axes, indexing="ij")
+    pos = np.stack([g.ravel() for g in grids], axis=1)
+    inside_1d = (idx >= 0) & (idx < n)
+    masks = np.meshgrid(*[inside_1d] * dim, indexing="ij")
+    inside = np.logical_and.reduce([m.ravel() for m in masks])
+    return pos, inside
+
+
+def perturb(pos, dx, amplitude, seed):
+    """r~ = r + amplitude (Rn - 1/2) dx with Rn from a scrambled Halton sequence.
+
+    The paper (Section 4) perturbs by (Rn - 0.5) dr with Rn from a
+    quasi-random generator; amplitude = 1 is its setting.  Halton (not Sobol)
+    because it is balanced for any number of points, while Sobol wants 2^m.
+    """
+    if amplitude == 0:
+        return pos.copy()
+    rn = qmc.Halton(d=pos.shape[1], scramble=True, seed=seed).random(pos.shape[0])
+    return pos + amplitude * (rn - 0.5) * dx

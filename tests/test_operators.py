@@ -1,0 +1,281 @@
+"""Exactness, consistency and convergence of the Laplacian models and gradients.
+
+Derivation behind the expected values (see harness/operators.py): with the
+regularised pair weight w_ij and M_i = sum_j w_ij x x^T,
+* VISC-01 of a quadratic field on a symmetric lattice is exactly
+  -tr(M)/d * tr(H) (the odd moments vanish by symmetry);
+* VISC-03 and VISC-04 are exact for quadratics there, and equal each other;
+* VISC-03 is exact for linear fields on any layout;
+* Eq. 16 as printed tends to -2 lap u in 2D and -2.5 lap u in 3D.
+"""
+import numpy as np
+import pytest
+
+from harness import operators as op
+from conftest import make_lattice
+
+MODELS = list(op.MODELS)
+
+
+def run(model, pos, f, dx, h, inside, dim=2, kernel="cubic", eta=None):
+    return op.laplacian(model, pos, f, dx**dim, h, targets=inside, kernel=kernel,
+                        eta=eta)[inside]
+
+
+def quad_field(pos):
+    # H = diag(2, 6[, 4]) + off-diagonal xy term: lap = 8 (2D), 12 (3D)
+    f = pos[:, 0] ** 2 + 3 * pos[:, 1] ** 2 + pos[:, 0] * pos[:, 1]
+    if pos.shape[1] == 3:
+        f = f + 2 * pos[:, 2] ** 2 - pos[:, 1] * pos[:, 2]
+    return f, (8.0 if pos.shape[1] == 2 else 12.0)
+
+
+@pytest.mark.parametrize("model", op.ALL_MODELS)
+@pytest.mark.parametrize("dim,n", [(2, 20), (3, 8)])
+@pytest.mark.parametrize("amplitude", [0.0, 1.0])
+def test_constant_field_gives_zero(model, dim, n, amplitude):
+    pos, inside, dx, h = make_lattice(n, dim, amplitude=amplitude)
+    lap = run(model, pos, np.full(len(pos), 3.7), dx, h, inside, dim)
+    assert np.abs(lap).max() < 1e-9  # differences of equal numbers: round-off only
+
+
+@pytest.mark.parametrize("dim,n", [(2, 24), (3, 8)])
+@pytest.mark.parametrize("amplitude", [0.3, 1.0])
+def test_visc03_exact_for_linear_fields_on_disordered_particles(dim, n, amplitude):
+    pos, inside, dx, h = make_lattice(n, dim, amplitude=amplitude, seed=11)
+    g = np.array([2.0, -3.0, 0.5])[:dim]
+    lap = run("VISC-03", pos, pos @ g + 1.0, dx, h, inside, dim)
+    # scale: a 'typical' second difference |g|/dx; round-off is ~1e-13 of it
+    assert np.abs(lap).max() < 1e-9 * np.linalg.norm(g) / dx
+    # the uncorrected model is not exact there: the test can fail
+    lap01 = run("VISC-01", pos, pos @ g + 1.0, dx, h, inside, dim)
+    assert np.abs(lap01).max() > 1e-2 * np.linalg.norm(g) / dx
+
+
+@pytest.mark.parametrize("dim,n", [(2, 20), (3, 8)])
+@pytest.mark.parametrize("model", ["VISC-03", "VISC-04"])
+def test_corrected_models_exact_for_quadratics_on_lattice(model, dim, n):
+    pos, inside, dx, h = make_lattice(n, dim)
+    f, exact = quad_field(pos)
+    lap = run(model, pos, f, dx, h, inside, dim)
+    assert np.abs(lap - exact).max() < 1e-9 * exact
+
+
+@pytest.mark.parametrize("dim,n", [(2, 20), (3, 8)])
+def test_visc01_on_lattice_is_the_lattice_moment_times_lap(dim, n):
+    pos, inside, dx, h = make_lattice(n, dim)
+    f, exact = quad_field(pos)
+    lap = run("VISC-01", pos, f, dx, h, inside, dim)
+    trace = op.moment_trace(pos, dx**dim, h, targets=inside)[inside]
+    assert np.allclose(lap, -trace / dim * exact, rtol=1e-10)
+    # and that moment is -d up to the lattice-sum error (about 1 % at h = 1.3 dx)
+    assert np.abs(-trace / dim - 1).max() < 0.03
+
+
+@pytest.mark.parametrize("dim,n", [(2, 20), (3, 8)])
+def test_visc03_equals_visc04_on_uniform_lattice(dim, n):
+    # Section 4.4: identical on a uniform distribution, for any field
+    pos, inside, dx, h = make_lattice(n, dim)
+    f = (pos**4).sum(1) + np.sin(3 * pos[:, 0])
+    a = run("VISC-03", pos, f, dx, h, inside, dim)
+    b = run("VISC-04", pos, f, dx, h, inside, dim)
+    assert np.abs(a - b).max() < 1e-10 * np.abs(a).max()
+
+
+def test_visc03_and_visc04_differ_on_disordered_particles():
+    pos, inside, dx, h = make_lattice(20, 2, amplitude=1.0)
+    f = (pos**4).sum(1)
+    a = run("VISC-03", pos, f, dx, h, inside)
+    b = run("VISC-04", pos, f, dx, h, inside)
+    assert np.abs(a - b).max() > 1e-2 * np.abs(a).max()
+
+
+def test_printed_eq16_does_not_converge_to_the_laplacian():
+    """Eq. 16 as printed tends to -2 lap u (2D); the consistent form to lap u.
+
+    Uses h = 3 dx so the lattice sums approximate their integrals (error
+    ~2e-3 measured), making the limiting factor visible.
+    """
+    pos, inside, dx, h = make_lattice(30, 2, c=3.0)
+    f, exact = quad_field(pos)
+    printed = run("VISC-02-printed", pos, f, dx, h, inside)
+    consistent = run("VISC-02", pos, f, dx, h, inside)
+    assert np.abs(printed / exact + 2.0).max() < 0.02
+    assert np.abs(consistent / exact - 1.0).max() < 0.01
+
+
+def test_printed_eq16_in_3d_tends_to_minus_five_halves():
+    pos, inside, dx, h = make_lattice(10, 3, c=2.5)
+    f, exact = quad_field(pos)
+    printed = run("VISC-02-printed", pos, f, dx, h, inside, 3)
+    assert np.abs(printed / exact + 2.5).max() < 0.03
+
+
+def test_eq17_prefactor_unity_only_with_minus_kappa_over_H():
+    """Section 4.4: the prefactor must be unity on a lattice.
+
+    H_bb = sum_j w_ij r^2 is about -d; the printed H_bb^{-1}/kappa is then
+    about -1/4 in 2D, while -kappa/H_bb is 1 to the lattice-sum error.
+    """
+    pos, inside, dx, h = make_lattice(20, 2)
+    hbb = op.moment_trace(pos, dx**2, h, targets=inside)[inside]
+    printed = 1.0 / (2 * hbb)
+    consistent = -2.0 / hbb
+    assert np.abs(printed + 0.25).max() < 0.01
+    assert np.abs(consistent - 1.0).max() < 0.03
+
+
+@pytest.mark.parametrize("dim,n", [(2, 16), (3, 7)])
+@pytest.mark.parametrize("model", MODELS)
+def test_vector_fields_component_wise(model, dim, n):
+    # viscous term of a velocity field: each component is the scalar Laplacian
+    pos, inside, dx, h = make_lattice(n, dim, amplitude=0.5)
+    u = np.stack([np.sin(2 * pos[:, a]) * pos[:, (a + 1) % dim] for a in range(dim)], 1)
+    vec = op.laplacian(model, pos, u, dx**dim, h, targets=inside)
+    for a in range(dim):
+        sc = op.laplacian(model, pos, u[:, a], dx**dim, h, targets=inside)
+        assert np.allclose(vec[inside, a], sc[inside], rtol=1e-12, atol=1e-12)
+
+
+@pytest.mark.parametrize("dim,n", [(2, 16), (3, 7)])
+def test_viscous_term_of_a_quadratic_velocity_field(dim, n):
+    pos, inside, dx, h = make_lattice(n, dim)
+    x, y = pos[:, 0], pos[:, 1]
+    u = np.zeros((len(pos), dim))
+    u[:, 0] = x**2 + y**2  # lap = 4
+    u[:, 1] = x * y        # lap = 0
+    if dim == 3:
+        u[:, 2] = pos[:, 2] ** 2  # lap = 2
+    expect = np.array([4.0, 0.0, 2.0])[:dim]
+    for model in ("VISC-03", "VISC-04"):
+        lap = op.laplacian(model, pos, u, dx**dim, h, targets=inside)[inside]
+        assert np.abs(lap - expect).max() < 1e-9
+
+
+@pytest.mark.parametrize("model", ["VISC-03", "VISC-04"])
+def test_uniform_convergence_second_order_in_dx(model):
+    # non-polynomial field: error of the corrected models is O(h^2) at fixed h/dx
+    errs = []
+    for n in (20, 40, 80):
+        pos, inside, dx, h = make_lattice(n, 2)
+        f = np.sin(2 * pos[:, 0]) * np.cos(pos[:, 1])
+        exact = -5 * f[inside]
+        lap = run(model, pos, f, dx, h, inside)
+        errs.append(np.sqrt(np.mean((lap - exact) ** 2) / np.mean(exact**2)))
+    orders = np.log2(np.array(errs[:-1]) / np.array(errs[1:]))
+    assert np.all(orders > 1.8), (errs, orders)
+
+
+@pytest.mark.parametrize("model", ["VISC-01", "VISC-02"])
+def test_uncorrected_models_converge_as_h_over_dx_grows(model):
+    """On a lattice their error is the lattice-sum error of the kernel moment.
+
+    It does not shrink with dx at fixed h/dx (a plateau: 1.0e-2 for VISC-01,
+    1.1e-1 for VISC-02 at h = 1.3 dx, cubic spline), but it does as h/dx
+    grows, non-monotonically (aliasing of the piecewise-cubic kernel): at
+    h/dx >= 2 it is below a fifth of the h = 1.3 dx value.  eta is made
+    negligible so its own ~(eta/dx)^2 bias does not set the floor.
+    """
+    errs = {}
+    for c in (1.3, 2.0, 3.0, 4.0):
+        pos, inside, dx, hh = make_lattice(int(round(c / 0.06)), 2, c=c)
+        f, exact = quad_field(pos)
+        errs[c] = np.abs(run(model, pos, f, dx, hh, inside, eta=1e-6 * hh) / exact - 1).max()
+    assert max(errs[2.0], errs[3.0], errs[4.0]) < 0.2 * errs[1.3], errs
+
+
+def test_disordered_particles_first_order_term_and_visc03_correction():
+    """Amplitude-1 disorder at fixed h/dx, f = sin(2x) cos(y).
+
+    Taylor: VISC-01 keeps -2 g . sum_j w_ij x, with sum_j w_ij x ~ 1/h on a
+    disordered layout, so its relative error grows like 1/dx (x4 from 20^2
+    to 80^2; we ask > x2.5).  VISC-03 cancels that term; what is left is
+    O(1) in the disorder (anisotropy of M and the O(h) error of the
+    corrected gradient times sum w x), so it does not converge at fixed
+    h/dx but stays bounded (< 0.3) and below VISC-01 from 40^2 on.
+    """
+    e3, e1 = [], []
+    for n in (20, 40, 80):
+        pos, inside, dx, h = make_lattice(n, 2, amplitude=1.0, seed=3)
+        f = np.sin(2 * pos[:, 0]) * np.cos(pos[:, 1])
+        exact = -5 * f[inside]
+        for model, store in (("VISC-03", e3), ("VISC-01", e1)):
+            lap = run(model, pos, f, dx, h, inside)
+            store.append(np.sqrt(np.mean((lap - exact) ** 2) / np.mean(exact**2)))
+    assert e1[2] / e1[0] > 2.5, e1
+    assert max(e3) < 0.3, e3
+    assert e3[1] < e1[1] / 5 and e3[2] < e1[2] / 5, (e1, e3)
+
+
+@pytest.mark.parametrize("dim,n", [(2, 16), (3, 7)])
+@pytest.mark.parametrize("amplitude", [0.0, 1.0])
+def test_corrected_gradient_exact_for_linear_fields(dim, n, amplitude):
+    pos, inside, dx, h = make_lattice(n, dim, amplitude=amplitude)
+    g = np.array([1.5, -2.0, 0.25])[:dim]
+    grad = op.gradient(pos, pos @ g + 4.0, dx**dim, h, targets=inside)[inside]
+    assert np.abs(grad - g).max() < 1e-10
+
+
+def test_plain_gradient_eq2_and_pressure_gradient_eq3_on_lattice():
+    pos, inside, dx, h = make_lattice(20, 2)
+    g = np.array([1.5, -2.0])
+    f = pos @ g
+    plain = op.gradient(pos, f, dx**2, h, corrected=False, targets=inside)[inside]
+    pgrad = op.pressure_gradient(pos, f, dx**2, h, targets=inside)[inside]
+    # the lattice sum -sum V F x x^T is I to about 1 % at h = 1.3 dx
+    assert np.abs(plain - g).max() < 0.03 * np.abs(g).max()
+    assert np.allclose(pgrad, plain, rtol=1e-10, atol=1e-10)  # sum_j V grad W = 0 on a lattice
+
+
+def test_divergence_eq4_and_interpolation_eq1():
+    pos, inside, dx, h = make_lattice(20, 2)
+    u = np.stack([2 * pos[:, 0] + pos[:, 1], -0.5 * pos[:, 1]], 1)  # div = 1.5
+    div = op.divergence(pos, u, dx**2, h, targets=inside)[inside]
+    assert np.abs(div - 1.5).max() < 0.03 * 1.5
+    f = 1.0 + pos[:, 0] - 2 * pos[:, 1]
+    fi = op.interpolate(pos, f, dx**2, h, targets=inside)[inside]
+    # Shepard sum of the cubic spline on a lattice is 1 to ~1e-3
+    assert np.abs(fi / f[inside] - 1).max() < 5e-3
+
+
+def test_targets_only_evaluates_selected_particles():
+    pos, inside, dx, h = make_lattice(12, 2, amplitude=0.5)
+    f = (pos**4).sum(1)
+    full = op.laplacian("VISC-03", pos, f, dx**2, h)
+    part = op.laplacian("VISC-03", pos, f, dx**2, h, targets=inside)
+    assert np.allclose(part[inside], full[inside], rtol=1e-13)
+    assert np.isnan(part[~inside]).all()
+
+
+def test_passing_neighbours_equals_building_them():
+    from harness.kernels import support_radius
+    from harness.neighbours import find_neighbours
+    pos, inside, dx, h = make_lattice(12, 2, amplitude=0.5)
+    f = (pos**4).sum(1)
+    nb = find_neighbours(pos, support_radius("cubic", h))
+    for model in MODELS:
+        a = op.laplacian(model, pos, f, dx**2, h, neighbours=nb)
+        b = op.laplacian(model, pos, f, dx**2, h)
+        assert np.array_equal(a, b)
+    short = find_neighbours(pos, h)
+    with pytest.raises(ValueError, match="smaller than the kernel support"):
+        op.laplacian("VISC-01", pos, f, dx**2, h, neighbours=short)
+
+
+def test_unknown_model_and_bad_shapes():
+    pos = np.random.default_rng(0).random((10, 2))
+    with pytest.raises(ValueError, match="unknown viscosity model 'VISC-9'.*VISC-01"):
+        op.laplacian("VISC-9", pos, np.zeros(10), 0.01, 0.1)
+    with pytest.raises(ValueError, match="to match pos"):
+        op.laplacian("VISC-01", pos, np.zeros(9), 0.01, 0.1)
+    with pytest.raises(ValueError, match="positive"):
+        op.laplacian("VISC-01", pos, np.zeros(10), 0.01, -1.0)
+    assert op.MODELS == ("VISC-01", "VISC-02", "VISC-03", "VISC-04")
+
+
+@pytest.mark.parametrize("kernel", ["wendland2", "quintic"])
+def test_other_kernels_keep_the_exactness_properties(kernel):
+    pos, inside, dx, h = make_lattice(16, 2, c=1.3, kernel=kernel, amplitude=1.0)
+    g = np.array([1.0, 2.0])
+    lap = run("VISC-03", pos, pos @ g, dx, h, inside, kernel=kernel)
+    assert np.abs(lap).max() < 1e-9 / dx
