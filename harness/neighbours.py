@@ -33,20 +33,32 @@ class Neighbours:
 
 
 @njit(cache=True)
+def _bounds(pos3):
+    # numpy's min(axis=0) over an (N, 3) array is strided and ~10x slower
+    lo = pos3[0].copy()
+    hi = pos3[0].copy()
+    for i in range(pos3.shape[0]):
+        for a in range(3):
+            lo[a] = min(lo[a], pos3[i, a])
+            hi[a] = max(hi[a], pos3[i, a])
+    return lo, hi
+
+
+@njit(cache=True)
 def _bin(pos3, lo, cell, nc):
     n = pos3.shape[0]
     ncell = nc[0] * nc[1] * nc[2]
     cid = np.empty(n, dtype=np.int64)
     for i in range(n):
-        c = np.empty(3, dtype=np.int64)
-        for a in range(3):
+        flat = 0
+        for a in range(2, -1, -1):
             k = int((pos3[i, a] - lo[a]) / cell)
             if k < 0:
                 k = 0
             elif k >= nc[a]:
                 k = nc[a] - 1
-            c[a] = k
-        cid[i] = (c[2] * nc[1] + c[1]) * nc[0] + c[0]
+            flat = flat * nc[a] + k
+        cid[i] = flat
     start = np.zeros(ncell + 1, dtype=np.int64)
     for i in range(n):
         start[cid[i] + 1] += 1
@@ -61,42 +73,63 @@ def _bin(pos3, lo, cell, nc):
 
 
 @njit(cache=True)
-def _scan(pos3, rows, cid, start, order, nc, r2max, indptr, indices, count_only):
-    """Count (count_only) or write the neighbours of every particle in rows."""
+def _cell_coords(c, nx, ny):
+    return c % nx, (c // nx) % ny, c // (nx * ny)
+
+
+@njit(parallel=True, cache=True)
+def _candidates(rows, cid, start, nc, cand):
+    """Upper bound per row: the particles in its 3^d cells."""
     nx, ny, nz = nc[0], nc[1], nc[2]
     for t in prange(rows.size):
+        cx, cy, cz = _cell_coords(cid[rows[t]], nx, ny)
+        x0 = max(cx - 1, 0)
+        x1 = min(cx + 1, nx - 1)
+        total = 0
+        for z in range(max(cz - 1, 0), min(cz + 1, nz - 1) + 1):
+            for y in range(max(cy - 1, 0), min(cy + 1, ny - 1) + 1):
+                base = (z * ny + y) * nx
+                total += start[base + x1 + 1] - start[base + x0]
+        cand[t] = total
+
+
+@njit(parallel=True, cache=True, fastmath=True, error_model="numpy")
+def _scan(spos, rank, rows, cid, start, order, nc, r2max, offset, buf, counts):
+    """Write each row's neighbours at ``buf[offset[t]:]``; count them.
+
+    ``spos`` holds the positions sorted by cell, so the three cells x-1..x+1
+    of a cell row are one contiguous run ``start[c-1]:start[c+2]``.  The write
+    is unconditional and the count branch-free (a hit rate of ~1/3 makes a
+    branch mispredict often); the row's region is as long as its candidates.
+    """
+    nx, ny, nz = nc[0], nc[1], nc[2]
+    for t in prange(rows.size):
+        si = rank[rows[t]]
+        px, py, pz = spos[si, 0], spos[si, 1], spos[si, 2]
+        cx, cy, cz = _cell_coords(cid[rows[t]], nx, ny)
+        x0 = max(cx - 1, 0)
+        x1 = min(cx + 1, nx - 1)
+        k = offset[t]
+        for z in range(max(cz - 1, 0), min(cz + 1, nz - 1) + 1):
+            for y in range(max(cy - 1, 0), min(cy + 1, ny - 1) + 1):
+                base = (z * ny + y) * nx
+                for s in range(start[base + x0], start[base + x1 + 1]):
+                    d0 = px - spos[s, 0]
+                    d1 = py - spos[s, 1]
+                    d2 = pz - spos[s, 2]
+                    buf[k] = order[s]
+                    k += (d0 * d0 + d1 * d1 + d2 * d2 < r2max) & (s != si)
+        counts[t] = k - offset[t]
+
+
+@njit(parallel=True, cache=True)
+def _compact(rows, offset, buf, indptr, indices):
+    for t in prange(rows.size):
         i = rows[t]
-        c = cid[i]
-        cx = c % nx
-        cy = (c // nx) % ny
-        cz = c // (nx * ny)
-        k = 0 if count_only else indptr[i]
-        for dz in range(-1, 2):
-            z = cz + dz
-            if z < 0 or z >= nz:
-                continue
-            for dy in range(-1, 2):
-                y = cy + dy
-                if y < 0 or y >= ny:
-                    continue
-                for dx in range(-1, 2):
-                    x = cx + dx
-                    if x < 0 or x >= nx:
-                        continue
-                    cc = (z * ny + y) * nx + x
-                    for s in range(start[cc], start[cc + 1]):
-                        j = order[s]
-                        if j == i:
-                            continue
-                        d0 = pos3[i, 0] - pos3[j, 0]
-                        d1 = pos3[i, 1] - pos3[j, 1]
-                        d2 = pos3[i, 2] - pos3[j, 2]
-                        if d0 * d0 + d1 * d1 + d2 * d2 < r2max:
-                            if not count_only:
-                                indices[k] = j
-                            k += 1
-        if count_only:
-            indptr[i + 1] = k
+        src = offset[t]
+        for p in range(indptr[i], indptr[i + 1]):
+            indices[p] = buf[src]
+            src += 1
 
 
 def find_neighbours(pos, radius, targets=None) -> Neighbours:
@@ -120,20 +153,27 @@ def find_neighbours(pos, radius, targets=None) -> Neighbours:
     rows = _rows(targets, n)
     indptr = np.zeros(n + 1, dtype=np.int64)
     if n == 0:
-        return Neighbours(indptr, np.zeros(0, dtype=np.int64), radius)
+        return Neighbours(indptr, np.zeros(0, dtype=np.int32), radius)
     # a cell a hair larger than the radius keeps every pair within one cell
     # of each other despite rounding in the binning division
     cell = radius * (1.0 + 1e-9)
-    lo = pos3.min(axis=0)
-    nc = (np.floor((pos3.max(axis=0) - lo) / cell).astype(np.int64) + 1)
+    lo, hi = _bounds(pos3)
+    nc = (np.floor((hi - lo) / cell).astype(np.int64) + 1)
     cid, start, order = _bin(pos3, lo, cell, nc)
-    r2 = radius * radius
-    dummy = np.zeros(0, dtype=np.int64)
-    _scan(pos3, rows, cid, start, order, nc, r2, indptr, dummy, True)
-    # rows not in targets keep zero counts; turn counts into offsets
+    spos = pos3[order]
+    rank = np.empty(n, dtype=np.int64)
+    rank[order] = np.arange(n)
+    cand = np.empty(rows.size, dtype=np.int64)
+    _candidates(rows, cid, start, nc, cand)
+    offset = np.zeros(rows.size, dtype=np.int64)
+    np.cumsum(cand[:-1], out=offset[1:])
+    buf = np.empty(int(cand.sum()), dtype=np.int32)
+    counts = np.empty(rows.size, dtype=np.int64)
+    _scan(spos, rank, rows, cid, start, order, nc, radius * radius, offset, buf, counts)
+    indptr[rows + 1] = counts
     np.cumsum(indptr, out=indptr)
-    indices = np.empty(indptr[-1], dtype=np.int64)
-    _scan(pos3, rows, cid, start, order, nc, r2, indptr, indices, False)
+    indices = np.empty(indptr[-1], dtype=np.int32)
+    _compact(rows, offset, buf, indptr, indices)
     return Neighbours(indptr, indices, radius)
 
 
