@@ -1,0 +1,203 @@
+"""Command line: ``harness run | report | gate | list``.
+
+User mistakes (a malformed suite, an unknown model, a missing file) print one
+line ``harness: error: ...`` and exit with status 2, without a traceback.
+Exit status 1 means the work ran but a case failed or a gate did not pass.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from . import __version__
+
+EXIT_FAIL = 1
+EXIT_USAGE = 2
+
+
+class UserError(Exception):
+    """A mistake of the caller, reported in one line."""
+
+
+def _add_store(p):
+    p.add_argument("--store", default="results", metavar="DIR",
+                   help="result store directory (default: results/)")
+
+
+def _add_reports(p):
+    p.add_argument("--reports", default="reports", metavar="DIR",
+                   help="where reports go: DIR/<suite>/index.html (default: reports/)")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="harness",
+        description="Verification and benchmark harness for SPH viscosity-term formulations.")
+    parser.add_argument("--version", action="version", version=f"harness {__version__}")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    p = sub.add_parser("run", help="run a suite's cases (resumable) and write its report",
+                       description="Run every case of SUITE not yet in the store, write one "
+                                   "record per finished case, then the suite's HTML report.")
+    p.add_argument("suite", help="suite file, e.g. suites/patch.toml")
+    _add_store(p)
+    _add_reports(p)
+    p.add_argument("-j", "--jobs", type=int, default=1,
+                   help="parallel worker processes (default 1; timings are only "
+                        "comparable with -j 1)")
+    p.add_argument("--force", action="store_true", help="rerun cases already finished")
+    p.add_argument("--no-report", action="store_true", help="skip the report")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+    p = sub.add_parser("report", help="rebuild a suite's report from the store alone",
+                       description="Rebuild reports/<suite>/index.html from stored records.")
+    p.add_argument("suite")
+    _add_store(p)
+    _add_reports(p)
+
+    p = sub.add_parser("gate", help="check a suite's gates; non-zero exit on failure",
+                       description="Evaluate the gates of SUITE on its records and print a "
+                                   "pass/fail table. Missing cases are run first unless "
+                                   "--no-run.")
+    p.add_argument("suite")
+    _add_store(p)
+    p.add_argument("--no-run", action="store_true",
+                   help="only evaluate what is in the store")
+    p.add_argument("-j", "--jobs", type=int, default=1)
+
+    p = sub.add_parser("list", help="list models, kernels, case kinds and suites",
+                       description="Without SUITE: the registered models, kernels, case "
+                                   "kinds and the suite files under suites/. With SUITE: "
+                                   "its cases and whether each is in the store.")
+    p.add_argument("suite", nargs="?")
+    _add_store(p)
+    return parser
+
+
+def _load(path):
+    from .suite import SuiteError, load_suite
+
+    try:
+        return load_suite(path)
+    except SuiteError as exc:
+        raise UserError(str(exc)) from None
+
+
+def _report(suite, store, reports_dir):
+    from .gates import evaluate_all
+    from .analysis import records_frame
+    from .report import build_report
+    from .runner import suite_meta, suite_records
+
+    records = suite_records(suite, store)
+    if not records:
+        raise UserError(f"{suite.path}: no records in {store.root / suite.name}; "
+                        f"run 'harness run {suite.path}' first")
+    gates = evaluate_all(suite.gates, records_frame(records))
+    out = Path(reports_dir) / suite.name
+    return build_report(suite_meta(suite), records, gates, out)
+
+
+def _print_gates(results) -> bool:
+    width = max([len(r["name"]) for r in results] + [4])
+    for r in results:
+        mark = "PASS" if r["passed"] else "FAIL"
+        print(f"{mark}  {r['name']:<{width}}  {r['detail']}")
+    return all(r["passed"] for r in results)
+
+
+def cmd_run(args) -> int:
+    from .runner import Store, run_suite
+
+    if args.jobs < 1:
+        raise UserError(f"--jobs = {args.jobs}: must be >= 1")
+    suite = _load(args.suite)
+    store = Store(args.store)
+    try:
+        summary = run_suite(suite, store, jobs=args.jobs, force=args.force,
+                            progress=not args.no_progress)
+    except KeyboardInterrupt:
+        done = len(store.records(suite.name, ids=suite.ids()))
+        print(f"harness: interrupted; {done} finished records kept in "
+              f"{store.suite_dir(suite.name)}; rerun to resume", file=sys.stderr)
+        return 130
+    print(f"{suite.name}: {summary.total} cases, {summary.skipped} already done, "
+          f"{summary.ok} run, {len(summary.failed)} failed")
+    for cid, err in summary.failed:
+        print(f"  failed {cid}: {err}")
+    if not args.no_report:
+        html = _report(suite, store, args.reports)
+        print(f"report: {html}")
+    return EXIT_FAIL if summary.failed else 0
+
+
+def cmd_report(args) -> int:
+    from .runner import Store
+
+    suite = _load(args.suite)
+    html = _report(suite, Store(args.store), args.reports)
+    print(f"report: {html}")
+    return 0
+
+
+def cmd_gate(args) -> int:
+    from .analysis import records_frame
+    from .gates import evaluate_all
+    from .runner import Store, run_suite, suite_records
+
+    suite = _load(args.suite)
+    if not suite.gates:
+        raise UserError(f"{suite.path}: the suite defines no gates")
+    store = Store(args.store)
+    if not args.no_run:
+        run_suite(suite, store, jobs=args.jobs, progress=False)
+    records = suite_records(suite, store)
+    results = evaluate_all(suite.gates, records_frame(records))
+    ok = _print_gates(results)
+    print(f"{sum(r['passed'] for r in results)}/{len(results)} gates passed")
+    return 0 if ok else EXIT_FAIL
+
+
+def cmd_list(args) -> int:
+    if args.suite:
+        from .runner import Store
+
+        suite = _load(args.suite)
+        store = Store(args.store)
+        for cid in suite.ids():
+            rec = store.read(suite.name, cid)
+            state = rec.get("status", "?") if rec else "missing"
+            print(f"{state:8s} {cid}")
+        return 0
+    from .cases import KINDS
+    from .kernels import KERNELS
+    from .operators import ALL_MODELS, get_model
+
+    print("models:")
+    for name in ALL_MODELS:
+        m = get_model(name)
+        tag = "" if m.public else "  [variant, tests only]"
+        print(f"  {name:16s} {m.equation}: {m.summary}{tag}")
+    print("kernels: " + ", ".join(KERNELS))
+    print("case kinds: " + ", ".join(KINDS))
+    suites = sorted(Path("suites").glob("*.toml"))
+    if suites:
+        print("suites: " + ", ".join(str(s) for s in suites))
+    return 0
+
+
+COMMANDS = {"run": cmd_run, "report": cmd_report, "gate": cmd_gate, "list": cmd_list}
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return COMMANDS[args.command](args)
+    except UserError as exc:
+        print(f"harness: error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,124 @@
+"""Gates: pass/fail checks of result records against stated thresholds.
+
+Each gate type takes a ``metric`` (a record column) and a ``where`` filter
+(key -> value or list of values).  Types:
+
+* ``order_min``: within each ``by`` group, the convergence order
+  (k in N = n^dim, or the order in 1/dx with ``vs = "dx"``) >= ``min``.
+* ``less_than``: rows selected by ``a`` have metric < ``factor`` x the row
+  of ``b`` with the same ``match`` keys (default: n), for every pair.
+* ``max_value``: every selected row has metric <= ``max``.
+* ``rel_diff_max``: |a - b| / |b| <= ``max`` for every matched pair.
+* ``decreasing``: within each ``by`` group the metric strictly decreases
+  with n.
+
+A gate with no matching records fails (a gate that cannot see anything
+must not pass).
+"""
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+
+from .analysis import fit_order, select
+
+
+class GateError(ValueError):
+    """A malformed gate specification."""
+
+
+GATE_TYPES = {
+    "order_min": ({"metric": str, "min": float}, {"where": dict, "by": list, "vs": str}),
+    "less_than": ({"metric": str, "a": dict, "b": dict},
+                  {"where": dict, "match": list, "factor": float}),
+    "max_value": ({"metric": str, "max": float}, {"where": dict}),
+    "rel_diff_max": ({"metric": str, "a": dict, "b": dict, "max": float},
+                     {"where": dict, "match": list}),
+    "decreasing": ({"metric": str}, {"where": dict, "by": list}),
+}
+
+
+def check_gate_spec(gtype: str, params: dict) -> None:
+    required, optional = GATE_TYPES[gtype]
+    for key, typ in required.items():
+        if key not in params:
+            raise GateError(f"missing key {key!r} for type {gtype!r}")
+    allowed = {**required, **optional}
+    for key, value in params.items():
+        if key not in allowed:
+            raise GateError(f"unknown key {key!r} for type {gtype!r} "
+                            f"(allowed: {', '.join(allowed)})")
+        typ = allowed[key]
+        ok = (isinstance(value, (int, float)) and not isinstance(value, bool)
+              if typ is float else isinstance(value, typ))
+        if not ok:
+            raise GateError(f"{key} = {value!r}: expected {typ.__name__}")
+    if params.get("vs", "N") not in ("N", "dx"):
+        raise GateError(f"vs = {params['vs']!r}: expected 'N' or 'dx'")
+
+
+def _groups(df, by):
+    if not by:
+        yield "all", df
+        return
+    for key, g in df.groupby(list(by), sort=True):
+        key = key if isinstance(key, tuple) else (key,)
+        yield ", ".join(f"{b}={k}" for b, k in zip(by, key)), g
+
+
+def _pairs(df, gate):
+    match = gate.params.get("match", ["n"])
+    a = select(df, gate.params["a"])
+    b = select(df, gate.params["b"])
+    m = gate.params["metric"]
+    merged = pd.merge(a[match + [m]], b[match + [m]], on=match, suffixes=("_a", "_b"))
+    return merged, m, match
+
+
+def evaluate(gate, df: pd.DataFrame) -> dict:
+    """Evaluate one gate on a records DataFrame -> dict(name, passed, detail, ...)."""
+    p = gate.params
+    metric = p["metric"]
+    df = select(df, p.get("where"))
+    result = {"name": gate.name, "type": gate.type, "why": gate.why}
+    if df.empty or metric not in df:
+        return {**result, "passed": False, "detail": "no records match this gate"}
+    if gate.type in ("order_min", "decreasing"):
+        parts, ok = [], True
+        for label, g in _groups(df, p.get("by", ["model", "layout"])):
+            g = g.sort_values("n")
+            if gate.type == "order_min":
+                x = g["N"] if p.get("vs", "N") == "N" else 1.0 / g["dx"]
+                k = fit_order(x, g[metric])
+                good = bool(np.isfinite(k) and k >= p["min"])
+                parts.append(f"{label}: {k:.3f}")
+            else:
+                vals = g[metric].to_numpy()
+                good = bool(len(vals) >= 2 and np.all(np.diff(vals) < 0))
+                parts.append(f"{label}: " + " > ".join(f"{v:.3g}" for v in vals))
+            ok &= good
+        bound = f" (min {p['min']})" if gate.type == "order_min" else ""
+        return {**result, "passed": ok, "detail": "; ".join(parts) + bound}
+    if gate.type == "max_value":
+        worst = float(df[metric].max())
+        return {**result, "passed": bool(worst <= p["max"]),
+                "detail": f"max {metric} = {worst:.3e} (limit {p['max']:.3e}, {len(df)} rows)"}
+    merged, m, match = _pairs(df, gate)
+    if merged.empty:
+        return {**result, "passed": False, "detail": "no matched pairs of a and b"}
+    a, b = merged[m + "_a"].to_numpy(), merged[m + "_b"].to_numpy()
+    if gate.type == "less_than":
+        factor = p.get("factor", 1.0)
+        ok = bool(np.all(a < factor * b))
+        ratio = a / b
+        return {**result, "passed": ok,
+                "detail": f"a/b over {len(merged)} pairs: max {ratio.max():.3e} "
+                          f"(must be < {factor:g})"}
+    rel = np.abs(a - b) / np.abs(b)
+    return {**result, "passed": bool(rel.max() <= p["max"]),
+            "detail": f"max |a-b|/|b| = {rel.max():.3e} over {len(merged)} pairs "
+                      f"(limit {p['max']:.1e})"}
+
+
+def evaluate_all(gates, df) -> list[dict]:
+    return [evaluate(g, df) for g in gates]

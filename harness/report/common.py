@@ -1,0 +1,202 @@
+"""The kind-independent part of a report: page skeleton, tables, figures on disk.
+
+A report page is a list of *sections*; each section has an ``id``, a
+``title`` and a list of *blocks*, each a dict with a ``type``:
+
+* ``{"type": "text", "text": str}``: one paragraph (escaped);
+* ``{"type": "verdict", "text": str}``: one highlighted paragraph (escaped);
+* ``{"type": "missing", "text": str}``: a note that something is absent;
+* ``{"type": "table", "title": str, "html": str, "notes": [str]}``: a table
+  rendered by :func:`table_html` (trusted HTML) with its notes below;
+* ``{"type": "figure", "src": str, "title": str, "caption": str}``: a PNG
+  file next to ``index.html``.
+
+The generic sections (provenance, gates, failed cases, formula audit) are built
+here; a kind module (e.g. :mod:`harness.report.patch`) builds the rest and
+calls :func:`write_page`.
+"""
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+from jinja2 import Environment, FileSystemLoader, select_autoescape
+
+TEMPLATES = Path(__file__).resolve().parent / "templates"
+DPI = 110
+NA = "–"
+
+_env = Environment(
+    loader=FileSystemLoader(str(TEMPLATES)),
+    autoescape=select_autoescape(["html"]),
+    trim_blocks=True,
+    lstrip_blocks=True,
+)
+
+
+# ---------------------------------------------------------------- tables
+def table_html(df: pd.DataFrame, sci=None, fixed=None, index: bool = True,
+               digits: int = 2, row_styles=None) -> str:
+    """HTML of ``df`` via ``DataFrame.style``: floats in scientific notation.
+
+    ``sci`` / ``fixed``: columns formatted ``{:.2e}`` / ``{:.2f}``; by default
+    every float column is scientific.  Strings are HTML-escaped; missing values
+    show as a dash.  ``row_styles`` maps a row to a list of CSS strings (one
+    per column), as for ``Styler.apply(axis=1)``.
+    """
+    if df is None or df.empty:
+        return "<p class='missing'>(no rows)</p>"
+    floats = [c for c in df.columns if pd.api.types.is_float_dtype(df[c])]
+    if sci is None:
+        sci = [c for c in floats if c not in (fixed or [])]
+    fixed = list(fixed or [])
+    st = df.style.format(escape="html", na_rep=NA)
+    if sci:
+        st = st.format(f"{{:.{digits}e}}", subset=list(sci), na_rep=NA)
+    if fixed:
+        st = st.format(f"{{:.{digits}f}}", subset=fixed, na_rep=NA)
+    st = st.format_index(escape="html", axis=0).format_index(escape="html", axis=1)
+    if row_styles is not None:
+        st = st.apply(row_styles, axis=1)
+    if not index:
+        st = st.hide(axis="index")
+    st = st.set_table_attributes('class="data"')
+    return st.to_html()
+
+
+def _plain(value):
+    """A provenance value as a short display string."""
+    if isinstance(value, float):
+        return f"{value:.6g}"
+    if isinstance(value, (list, tuple)):
+        return ", ".join(map(str, value))
+    if isinstance(value, dict):
+        return ", ".join(f"{k}={v}" for k, v in value.items())
+    return str(value)
+
+
+# ---------------------------------------------------------------- generic sections
+def provenance_rows(suite: dict, records: list[dict]) -> list[tuple[str, str]]:
+    """(key, value) pairs for the provenance block."""
+    rows = [("suite", suite.get("name", "")), ("kind", suite.get("kind", "")),
+            ("suite file", suite.get("path", ""))]
+    for k, v in (suite.get("provenance") or {}).items():
+        rows.append((str(k), _plain(v)))
+    n_ok = sum(1 for r in records if r.get("status") == "ok")
+    rows.append(("records", f"{len(records)} ({n_ok} ok, {len(records) - n_ok} not ok)"))
+    return rows
+
+
+def gates_section(gates: list[dict]) -> dict:
+    """Gate summary: one row per gate, coloured by pass/fail."""
+    blocks = []
+    if not gates:
+        blocks.append({"type": "missing", "text": "This suite defines no gates."})
+    else:
+        df = pd.DataFrame([{
+            "gate": g.get("name", ""), "type": g.get("type", ""),
+            "result": "PASS" if g.get("passed") else "FAIL",
+            "why": g.get("why", ""), "detail": g.get("detail", ""),
+        } for g in gates])
+        n_pass = int((df["result"] == "PASS").sum())
+
+        def colour(row):
+            css = "background-color:#d9f2d9" if row["result"] == "PASS" else "background-color:#f8d0d0"
+            return [css if c == "result" else "" for c in row.index]
+
+        blocks.append({"type": "text",
+                       "text": f"{n_pass} of {len(df)} gates passed."})
+        blocks.append({"type": "table", "title": "",
+                       "html": table_html(df, index=False, row_styles=colour), "notes": []})
+    return {"id": "gates", "title": "Gates", "blocks": blocks}
+
+
+def failed_section(records: list[dict]) -> dict | None:
+    """The records whose status is not "ok" (excluded from every other section)."""
+    bad = [r for r in records if r.get("status") != "ok"]
+    if not bad:
+        return None
+    df = pd.DataFrame([{"case_id": r.get("case_id", ""), "status": r.get("status", ""),
+                        "error": r.get("error", "")} for r in bad])
+    return {"id": "failed", "title": "Failed cases", "blocks": [
+        {"type": "text", "text": f"{len(df)} case(s) did not finish; they are excluded "
+                                 "from every table and figure above."},
+        {"type": "table", "title": "", "html": table_html(df, index=False),
+         "notes": []},
+    ]}
+
+
+def formula_audit() -> list[dict]:
+    """``harness.audit.FORMULA_AUDIT`` if importable, else an empty list."""
+    try:
+        from ..audit import FORMULA_AUDIT
+    except Exception:  # the module may not exist yet, or be broken mid-edit
+        return []
+    return list(FORMULA_AUDIT or [])
+
+
+def audit_section() -> dict:
+    rows = formula_audit()
+    if not rows:
+        return {"id": "audit", "title": "Formula audit", "blocks": [
+            {"type": "missing", "text": "The formula audit (harness.audit.FORMULA_AUDIT) "
+                                        "is not available."}]}
+    cols = ["equation", "printed", "verdict", "implemented", "test"]
+    df = pd.DataFrame(rows)
+    df = df[[c for c in cols if c in df] + [c for c in df if c not in cols]]
+    return {"id": "audit", "title": "Formula audit", "blocks": [
+        {"type": "text", "text": "Every printed equation of the paper that the harness "
+                                 "implements, the verdict on it as printed, where it is "
+                                 "implemented and the test that checks the verdict."},
+        {"type": "table", "title": "", "html": table_html(df, index=False),
+         "notes": []},
+    ]}
+
+
+# ---------------------------------------------------------------- figures
+def slug(text: str) -> str:
+    return re.sub(r"[^a-z0-9]+", "_", text.lower()).strip("_")
+
+
+def save_figure(fig, out_dir: Path, name: str) -> str:
+    """Save ``fig`` as ``out_dir/name.png`` (dpi 110), close it, return the file name."""
+    import matplotlib.pyplot as plt
+
+    fname = f"{slug(name)}.png"
+    fig.savefig(Path(out_dir) / fname, dpi=DPI)
+    plt.close(fig)
+    return fname
+
+
+def figure_block(fig, out_dir: Path, name: str, title: str, caption: str) -> dict:
+    return {"type": "figure", "src": save_figure(fig, out_dir, name),
+            "title": title, "caption": caption}
+
+
+# ---------------------------------------------------------------- page
+def write_page(out_dir: Path, suite: dict, records: list[dict], gates: list[dict],
+               sections: list[dict], template: str = "page.html") -> Path:
+    """Render the page: header, provenance, gates, ``sections``, failed cases, audit."""
+    out_dir = Path(out_dir)
+    all_sections = [gates_section(gates), *sections]
+    failed = failed_section(records)
+    if failed:
+        all_sections.append(failed)
+    all_sections.append(audit_section())
+    page = _env.get_template(template).render(
+        title=suite.get("name", "report"),
+        description=suite.get("description", ""),
+        provenance=provenance_rows(suite, records),
+        sections=all_sections,
+    )
+    path = out_dir / "index.html"
+    path.write_text(page, encoding="utf-8")
+    return path
+
+
+def geo_mean(values) -> float:
+    v = np.asarray(list(values), dtype=float)
+    v = v[np.isfinite(v) & (v > 0)]
+    return float(np.exp(np.log(v).mean())) if len(v) else float("nan")

@@ -1,0 +1,188 @@
+"""Suite parsing, the store, resumption, gates and the CLI's error handling."""
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from harness import cli
+from harness.analysis import records_frame
+from harness.gates import evaluate_all
+from harness.runner import Store, run_suite, suite_records
+from harness.suite import SuiteError, load_suite
+
+ROOT = Path(__file__).resolve().parent.parent
+
+TINY = """
+name = "tiny"
+kind = "patch"
+[defaults]
+repeats = 1
+[[cases]]
+model = ["VISC-01", "VISC-03"]
+n = [10, 20]
+layout = ["uniform", "disordered"]
+[[gates]]
+name = "VISC-03 below VISC-01, disordered"
+type = "less_than"
+why = "test"
+metric = "err_eq21"
+where = { layout = "disordered" }
+a = { model = "VISC-03" }
+b = { model = "VISC-01" }
+"""
+
+
+def write(tmp_path, text, name="s.toml"):
+    p = tmp_path / name
+    p.write_text(text)
+    return p
+
+
+def test_cartesian_product_and_dedup(tmp_path):
+    s = load_suite(write(tmp_path, TINY))
+    assert s.name == "tiny" and len(s.cases) == 8
+    # a uniform case ignores the amplitude: listing two gives one case
+    s2 = load_suite(write(tmp_path, TINY.replace('layout = ["uniform", "disordered"]',
+                                                 'layout = "uniform"\namplitude = [0.5, 1.0]')))
+    assert len(s2.cases) == 4
+    assert s.ids() == load_suite(write(tmp_path, TINY, "t.toml")).ids()  # stable ids
+
+
+@pytest.mark.parametrize("change,message", [
+    (('n = [10, 20]', 'n = [10, -4]'), "cases[0]: n = -4: particles per side must be >= 2"),
+    (('model = ["VISC-01", "VISC-03"]', 'model = ["VISC-01", "VISC-9"]'), "model = 'VISC-9'"),
+    (('layout = ["uniform", "disordered"]', 'layot = "uniform"'), "cases[0].layot: unknown parameter"),
+    (('n = [10, 20]', 'n = [10, "20"]'), "cases[0].n = '20': expected int"),
+    (('kind = "patch"', 'kind = "cavity3"'), "kind = 'cavity3'"),
+    (('name = "tiny"', 'name = "tiny"\ncolour = 1'), "unknown top-level key 'colour'"),
+    (('n = [10, 20]', 'n = [10, 20'), "invalid TOML"),
+    (('type = "less_than"', 'type = "lesser"'), "gates[0].type = 'lesser'"),
+    (('why = "test"', ''), "gates[0].why: required string missing"),
+    (('metric = "err_eq21"', 'metric = "err_eq21"\nfactr = 2.0'), "unknown key 'factr'"),
+])
+def test_malformed_suites_name_file_key_and_value(tmp_path, change, message):
+    p = write(tmp_path, TINY.replace(*change))
+    with pytest.raises(SuiteError) as err:
+        load_suite(p)
+    text = str(err.value)
+    assert message in text and str(p) in text and "\n" not in text
+
+
+def test_cli_malformed_suite_one_line_exit_2(tmp_path):
+    p = write(tmp_path, TINY.replace("n = [10, 20]", "n = [0]"))
+    proc = subprocess.run([sys.executable, "-m", "harness", "run", str(p), "--store",
+                           str(tmp_path / "st")], capture_output=True, text=True)
+    assert proc.returncode == 2
+    assert proc.stderr.strip().count("\n") == 0 and "Traceback" not in proc.stderr
+    assert proc.stderr.startswith("harness: error: ") and "n = 0" in proc.stderr
+
+
+def test_cli_missing_suite_file(tmp_path, capsys):
+    assert cli.main(["gate", str(tmp_path / "nope.toml")]) == 2
+    assert "no such suite file" in capsys.readouterr().err
+
+
+def test_store_resume_and_force(tmp_path):
+    s = load_suite(write(tmp_path, TINY))
+    store = Store(tmp_path / "st")
+    first = run_suite(s, store, progress=False)
+    assert (first.ok, first.skipped) == (8, 0)
+    files = sorted((tmp_path / "st" / "tiny").glob("*.json"))
+    assert len(files) == 8 and not list((tmp_path / "st" / "tiny").glob(".tmp-*"))
+    # a killed run = some records missing: only those are recomputed
+    files[0].unlink()
+    files[1].unlink()
+    stamp = files[2].stat().st_mtime_ns
+    again = run_suite(s, store, progress=False)
+    assert (again.ok, again.skipped) == (2, 6)
+    assert files[2].stat().st_mtime_ns == stamp
+    assert run_suite(s, store, force=True, progress=False).ok == 8
+
+
+def test_failed_case_is_recorded_and_retried(tmp_path, monkeypatch):
+    s = load_suite(write(tmp_path, TINY))
+    store = Store(tmp_path / "st")
+    from harness.cases import patch
+
+    real = patch.run
+
+    def flaky(case):
+        if case.n == 20 and case.model == "VISC-03":
+            raise FloatingPointError("diverged")
+        return real(case)
+
+    monkeypatch.setattr(patch, "run", flaky)
+    summary = run_suite(s, store, progress=False)
+    assert summary.ok == 6 and len(summary.failed) == 2
+    bad = [r for r in store.records("tiny") if r["status"] == "failed"]
+    assert len(bad) == 2 and "diverged" in bad[0]["error"]
+    monkeypatch.setattr(patch, "run", real)
+    assert run_suite(s, store, progress=False).ok == 2  # only the failed ones rerun
+
+
+def test_process_pool_gives_the_same_errors(tmp_path):
+    s = load_suite(write(tmp_path, TINY))
+    serial, pooled = Store(tmp_path / "a"), Store(tmp_path / "b")
+    run_suite(s, serial, progress=False)
+    run_suite(s, pooled, jobs=2, progress=False)
+    key = lambda r: r["case_id"]
+    a = sorted(serial.records("tiny"), key=key)
+    b = sorted(pooled.records("tiny"), key=key)
+    assert [r["case_id"] for r in a] == [r["case_id"] for r in b]
+    for ra, rb in zip(a, b):
+        assert ra["err_eq21"] == rb["err_eq21"]
+
+
+def test_quick_patch_gates_pass_and_an_impossible_gate_fails(tmp_path):
+    """The CI version of the patch suite's gates (harness gate suites/patch_quick.toml)."""
+    suite = load_suite(ROOT / "suites" / "patch_quick.toml")
+    store = Store(tmp_path / "st")
+    run_suite(suite, store, progress=False)
+    df = records_frame(suite_records(suite, store))
+    results = evaluate_all(suite.gates, df)
+    assert len(results) == 4
+    assert all(r["passed"] for r in results), results
+    # the same gates with an impossible threshold fail
+    text = (ROOT / "suites" / "patch_quick.toml").read_text().replace("min = 0.8", "min = 5.0")
+    harder = load_suite(write(tmp_path, text, "hard.toml"))
+    res = evaluate_all(harder.gates, df)
+    assert [r["passed"] for r in res] == [True, False, True, True]
+
+
+def test_gate_without_matching_records_fails(tmp_path):
+    s = load_suite(write(tmp_path, TINY.replace('where = { layout = "disordered" }',
+                                                'where = { layout = "hexagonal" }')))
+    res = evaluate_all(s.gates, records_frame([{"model": "VISC-01", "n": 10, "dim": 2,
+                                                "layout": "uniform", "err_eq21": 1.0,
+                                                "status": "ok"}]))
+    assert res[0]["passed"] is False and "no records" in res[0]["detail"]
+
+
+def test_cli_gate_exit_codes(tmp_path, capsys):
+    p = write(tmp_path, TINY)
+    st = str(tmp_path / "st")
+    assert cli.main(["gate", str(p), "--store", st]) == 0
+    assert "PASS" in capsys.readouterr().out
+    hard = write(tmp_path, TINY.replace('b = { model = "VISC-01" }',
+                                        'b = { model = "VISC-01" }\nfactor = 1e-9'), "h.toml")
+    assert cli.main(["gate", str(hard), "--store", st]) == 1
+    assert "FAIL" in capsys.readouterr().out
+
+
+def test_every_subcommand_has_help():
+    for sub in ("run", "report", "gate", "list"):
+        proc = subprocess.run([sys.executable, "-m", "harness", sub, "--help"],
+                              capture_output=True, text=True)
+        assert proc.returncode == 0 and "usage: harness " + sub in proc.stdout
+
+
+def test_records_are_plain_json(tmp_path):
+    s = load_suite(write(tmp_path, TINY))
+    store = Store(tmp_path / "st")
+    run_suite(s, store, progress=False)
+    rec = json.loads(next((tmp_path / "st" / "tiny").glob("*.json")).read_text())
+    for key in ("case_id", "model", "n", "err_eq21", "time_operator_s", "provenance",
+                "profile_y", "status", "wall_time_s"):
+        assert key in rec
