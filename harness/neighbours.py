@@ -18,6 +18,10 @@ import numpy as np
 from numba import njit, prange
 
 
+#: cells per support radius (see find_neighbours)
+REACH = 2
+
+
 @dataclass(frozen=True)
 class Neighbours:
     """Neighbour pairs in CSR form: row i is ``indices[indptr[i]:indptr[i+1]]``."""
@@ -78,23 +82,23 @@ def _cell_coords(c, nx, ny):
 
 
 @njit(parallel=True, cache=True)
-def _candidates(rows, cid, start, nc, cand):
-    """Upper bound per row: the particles in its 3^d cells."""
+def _candidates(rows, cid, start, nc, reach, cand):
+    """Upper bound per row: the particles in the cells within ``reach``."""
     nx, ny, nz = nc[0], nc[1], nc[2]
     for t in prange(rows.size):
         cx, cy, cz = _cell_coords(cid[rows[t]], nx, ny)
-        x0 = max(cx - 1, 0)
-        x1 = min(cx + 1, nx - 1)
+        x0 = max(cx - reach, 0)
+        x1 = min(cx + reach, nx - 1)
         total = 0
-        for z in range(max(cz - 1, 0), min(cz + 1, nz - 1) + 1):
-            for y in range(max(cy - 1, 0), min(cy + 1, ny - 1) + 1):
+        for z in range(max(cz - reach, 0), min(cz + reach, nz - 1) + 1):
+            for y in range(max(cy - reach, 0), min(cy + reach, ny - 1) + 1):
                 base = (z * ny + y) * nx
                 total += start[base + x1 + 1] - start[base + x0]
         cand[t] = total
 
 
 @njit(parallel=True, cache=True, fastmath=True, error_model="numpy")
-def _scan(spos, rank, rows, cid, start, order, nc, r2max, offset, buf, counts):
+def _scan(spos, rank, rows, cid, start, order, nc, reach, r2max, offset, buf, counts):
     """Write each row's neighbours at ``buf[offset[t]:]``; count them.
 
     ``spos`` holds the positions sorted by cell, so the three cells x-1..x+1
@@ -107,11 +111,11 @@ def _scan(spos, rank, rows, cid, start, order, nc, r2max, offset, buf, counts):
         si = rank[rows[t]]
         px, py, pz = spos[si, 0], spos[si, 1], spos[si, 2]
         cx, cy, cz = _cell_coords(cid[rows[t]], nx, ny)
-        x0 = max(cx - 1, 0)
-        x1 = min(cx + 1, nx - 1)
+        x0 = max(cx - reach, 0)
+        x1 = min(cx + reach, nx - 1)
         k = offset[t]
-        for z in range(max(cz - 1, 0), min(cz + 1, nz - 1) + 1):
-            for y in range(max(cy - 1, 0), min(cy + 1, ny - 1) + 1):
+        for z in range(max(cz - reach, 0), min(cz + reach, nz - 1) + 1):
+            for y in range(max(cy - reach, 0), min(cy + reach, ny - 1) + 1):
                 base = (z * ny + y) * nx
                 for s in range(start[base + x0], start[base + x1 + 1]):
                     d0 = px - spos[s, 0]
@@ -154,9 +158,11 @@ def find_neighbours(pos, radius, targets=None) -> Neighbours:
     indptr = np.zeros(n + 1, dtype=np.int64)
     if n == 0:
         return Neighbours(indptr, np.zeros(0, dtype=np.int32), radius)
-    # a cell a hair larger than the radius keeps every pair within one cell
-    # of each other despite rounding in the binning division
-    cell = radius * (1.0 + 1e-9)
+    # cells of radius/REACH scanned REACH cells each way: REACH = 2 checks
+    # (5/3)^d / 2^d... fewer candidates (42 instead of 61 per particle at
+    # h = 1.3 dx in 2D).  A hair of extra size keeps every pair within REACH
+    # cells despite rounding in the binning division.
+    cell = radius / REACH * (1.0 + 1e-9)
     lo, hi = _bounds(pos3)
     nc = (np.floor((hi - lo) / cell).astype(np.int64) + 1)
     cid, start, order = _bin(pos3, lo, cell, nc)
@@ -164,12 +170,13 @@ def find_neighbours(pos, radius, targets=None) -> Neighbours:
     rank = np.empty(n, dtype=np.int64)
     rank[order] = np.arange(n)
     cand = np.empty(rows.size, dtype=np.int64)
-    _candidates(rows, cid, start, nc, cand)
+    _candidates(rows, cid, start, nc, REACH, cand)
     offset = np.zeros(rows.size, dtype=np.int64)
     np.cumsum(cand[:-1], out=offset[1:])
     buf = np.empty(int(cand.sum()), dtype=np.int32)
     counts = np.empty(rows.size, dtype=np.int64)
-    _scan(spos, rank, rows, cid, start, order, nc, radius * radius, offset, buf, counts)
+    _scan(spos, rank, rows, cid, start, order, nc, REACH, radius * radius, offset, buf,
+          counts)
     indptr[rows + 1] = counts
     np.cumsum(indptr, out=indptr)
     indices = np.empty(indptr[-1], dtype=np.int32)

@@ -37,11 +37,13 @@ from typing import Callable
 import numpy as np
 from numba import njit, prange
 
-from .kernels import kernel_eval, kernel_f, kernel_id, support_radius
+from .kernels import eval_c, f_c, kernel_constants, kernel_id, support_radius
 from .neighbours import Neighbours, find_neighbours
 
 #: default regularisation eta = ETA_FACTOR * h, used by every model
 ETA_FACTOR = 0.01
+#: rows per parallel chunk in loops that need scratch arrays
+CHUNK = 256
 
 
 # --------------------------------------------------------------------------
@@ -95,33 +97,33 @@ def _inverse_sym(m, d, out):
 # Laplacian models: one compiled pair loop each, same signature
 #   (pos, vals, vol, h, kid, eta2, indptr, indices, rows, out)
 # --------------------------------------------------------------------------
-@njit(parallel=True, cache=True)
+@njit(parallel=True, cache=True, fastmath=True)
 def _visc01(pos, vals, vol, h, kid, eta2, indptr, indices, rows, out):
     d = pos.shape[1]
+    kc = kernel_constants(kid, h, d)
     k = vals.shape[1]
     for t in prange(rows.size):
         i = rows[t]
-        acc = np.zeros(k)
         for p in range(indptr[i], indptr[i + 1]):
             j = indices[p]
             r2 = 0.0
             for a in range(d):
                 dx = pos[j, a] - pos[i, a]
                 r2 += dx * dx
-            w = vol[j] * kernel_f(kid, math.sqrt(r2), h, d) * r2 / (r2 + eta2)
+            w = vol[j] * f_c(kc, math.sqrt(r2)) * r2 / (r2 + eta2)
             for c in range(k):
-                acc[c] += w * (vals[i, c] - vals[j, c])
+                out[i, c] += w * (vals[i, c] - vals[j, c])
         for c in range(k):
-            out[i, c] = 2.0 * acc[c]
+            out[i, c] *= 2.0
 
 
-@njit(parallel=True, cache=True)
+@njit(parallel=True, cache=True, fastmath=True)
 def _visc02(pos, vals, vol, h, kid, eta2, indptr, indices, rows, out):
     d = pos.shape[1]
+    kc = kernel_constants(kid, h, d)
     k = vals.shape[1]
     for t in prange(rows.size):
         i = rows[t]
-        acc = np.zeros(k)
         for p in range(indptr[i], indptr[i + 1]):
             j = indices[p]
             r2 = 0.0
@@ -129,21 +131,19 @@ def _visc02(pos, vals, vol, h, kid, eta2, indptr, indices, rows, out):
                 dx = pos[j, a] - pos[i, a]
                 r2 += dx * dx
             r = math.sqrt(r2)
-            d2w = kernel_eval(kid, r, h, d)[2]
-            lapw = d2w + (d - 1) * kernel_f(kid, r, h, d)
+            d2w = eval_c(kc, r)[2]
+            lapw = d2w + (d - 1) * f_c(kc, r)
             for c in range(k):
-                acc[c] += vol[j] * lapw * (vals[j, c] - vals[i, c])
-        for c in range(k):
-            out[i, c] = acc[c]
+                out[i, c] += vol[j] * lapw * (vals[j, c] - vals[i, c])
 
 
-@njit(parallel=True, cache=True)
+@njit(parallel=True, cache=True, fastmath=True)
 def _visc02_printed(pos, vals, vol, h, kid, eta2, indptr, indices, rows, out):
     d = pos.shape[1]
+    kc = kernel_constants(kid, h, d)
     k = vals.shape[1]
     for t in prange(rows.size):
         i = rows[t]
-        acc = np.zeros(k)
         for p in range(indptr[i], indptr[i + 1]):
             j = indices[p]
             r2 = 0.0
@@ -151,31 +151,37 @@ def _visc02_printed(pos, vals, vol, h, kid, eta2, indptr, indices, rows, out):
                 dx = pos[j, a] - pos[i, a]
                 r2 += dx * dx
             r = math.sqrt(r2)
-            fac = kernel_eval(kid, r, h, d)[2] - kernel_f(kid, r, h, d)
+            fac = eval_c(kc, r)[2] - f_c(kc, r)
             for c in range(k):
-                acc[c] += vol[j] * fac * (vals[i, c] - vals[j, c])
-        for c in range(k):
-            out[i, c] = acc[c]
+                out[i, c] += vol[j] * fac * (vals[i, c] - vals[j, c])
 
 
-@njit(parallel=True, cache=True)
+@njit(parallel=True, cache=True, fastmath=True)
 def _visc03(pos, vals, vol, h, kid, eta2, indptr, indices, rows, out):
     d = pos.shape[1]
+    kc = kernel_constants(kid, h, d)
     k = vals.shape[1]
-    for t in prange(rows.size):
+    for ch in prange((rows.size + CHUNK - 1) // CHUNK):
+      # scratch allocated once per chunk of rows, not once per particle
+      m = np.empty((d, d))
+      b = np.empty(d)
+      s = np.empty(k)
+      rhs = np.empty((d, k))
+      x = np.empty(d)
+      minv = np.empty((d, d))
+      for t in range(ch * CHUNK, min((ch + 1) * CHUNK, rows.size)):
         i = rows[t]
-        m = np.zeros((d, d))
-        b = np.zeros(d)
-        s = np.zeros(k)
-        rhs = np.zeros((d, k))
-        x = np.empty(d)
+        m[:] = 0.0
+        b[:] = 0.0
+        s[:] = 0.0
+        rhs[:] = 0.0
         for p in range(indptr[i], indptr[i + 1]):
             j = indices[p]
             r2 = 0.0
             for a in range(d):
                 x[a] = pos[j, a] - pos[i, a]
                 r2 += x[a] * x[a]
-            w = vol[j] * kernel_f(kid, math.sqrt(r2), h, d) * r2 / (r2 + eta2)
+            w = vol[j] * f_c(kc, math.sqrt(r2)) * r2 / (r2 + eta2)
             for a in range(d):
                 b[a] += w * x[a]
                 for bb in range(d):
@@ -192,7 +198,6 @@ def _visc03(pos, vals, vol, h, kid, eta2, indptr, indices, rows, out):
             for c in range(k):
                 out[i, c] = 0.0
             continue
-        minv = np.empty((d, d))
         _inverse_sym(m, d, minv)
         for c in range(k):
             # corrected gradient g = M^{-1} rhs (Eqs. 18-19); g . b removes
@@ -206,22 +211,27 @@ def _visc03(pos, vals, vol, h, kid, eta2, indptr, indices, rows, out):
             out[i, c] = -d / tr * (2.0 * s[c] + 2.0 * gb)
 
 
-@njit(parallel=True, cache=True)
+@njit(parallel=True, cache=True, fastmath=True)
 def _visc04(pos, vals, vol, h, kid, eta2, indptr, indices, rows, out):
     d = pos.shape[1]
+    kc = kernel_constants(kid, h, d)
     k = vals.shape[1]
-    for t in prange(rows.size):
+    for ch in prange((rows.size + CHUNK - 1) // CHUNK):
+      m = np.empty((d, d))
+      tt = np.empty((d, d, k))
+      x = np.empty(d)
+      minv = np.empty((d, d))
+      for t in range(ch * CHUNK, min((ch + 1) * CHUNK, rows.size)):
         i = rows[t]
-        m = np.zeros((d, d))
-        tt = np.zeros((d, d, k))
-        x = np.empty(d)
+        m[:] = 0.0
+        tt[:] = 0.0
         for p in range(indptr[i], indptr[i + 1]):
             j = indices[p]
             r2 = 0.0
             for a in range(d):
                 x[a] = pos[j, a] - pos[i, a]
                 r2 += x[a] * x[a]
-            q = vol[j] * kernel_f(kid, math.sqrt(r2), h, d) / (r2 + eta2)
+            q = vol[j] * f_c(kc, math.sqrt(r2)) / (r2 + eta2)
             for a in range(d):
                 for bb in range(a, d):
                     qxx = q * x[a] * x[bb]
@@ -235,7 +245,6 @@ def _visc04(pos, vals, vol, h, kid, eta2, indptr, indices, rows, out):
             for c in range(k):
                 out[i, c] = 0.0
             continue
-        minv = np.empty((d, d))
         _inverse_sym(m, d, minv)
         for c in range(k):
             acc = 0.0
@@ -372,28 +381,32 @@ def laplacian(model, pos, values, volume, h, *, kernel="cubic", eta=None,
     return _finish(out, rows, scalar)
 
 
-@njit(parallel=True, cache=True)
+@njit(parallel=True, cache=True, fastmath=True)
 def _gradient_corrected(pos, vals, vol, h, kid, eta2, indptr, indices, rows, out):
     d = pos.shape[1]
+    kc = kernel_constants(kid, h, d)
     k = vals.shape[1]
-    for t in prange(rows.size):
+    for ch in prange((rows.size + CHUNK - 1) // CHUNK):
+      m = np.empty((d, d))
+      rhs = np.empty((d, k))
+      x = np.empty(d)
+      minv = np.empty((d, d))
+      for t in range(ch * CHUNK, min((ch + 1) * CHUNK, rows.size)):
         i = rows[t]
-        m = np.zeros((d, d))
-        rhs = np.zeros((d, k))
-        x = np.empty(d)
+        m[:] = 0.0
+        rhs[:] = 0.0
         for p in range(indptr[i], indptr[i + 1]):
             j = indices[p]
             r2 = 0.0
             for a in range(d):
                 x[a] = pos[j, a] - pos[i, a]
                 r2 += x[a] * x[a]
-            w = vol[j] * kernel_f(kid, math.sqrt(r2), h, d) * r2 / (r2 + eta2)
+            w = vol[j] * f_c(kc, math.sqrt(r2)) * r2 / (r2 + eta2)
             for a in range(d):
                 for bb in range(d):
                     m[a, bb] += w * x[a] * x[bb]
                 for c in range(k):
                     rhs[a, c] += w * (vals[j, c] - vals[i, c]) * x[a]
-        minv = np.empty((d, d))
         _inverse_sym(m, d, minv)
         for c in range(k):
             for a in range(d):
@@ -403,9 +416,10 @@ def _gradient_corrected(pos, vals, vol, h, kid, eta2, indptr, indices, rows, out
                 out[i, c, a] = g
 
 
-@njit(parallel=True, cache=True)
+@njit(parallel=True, cache=True, fastmath=True)
 def _gradient_plain(pos, vals, vol, h, kid, eta2, indptr, indices, rows, out):
     d = pos.shape[1]
+    kc = kernel_constants(kid, h, d)
     k = vals.shape[1]
     for t in prange(rows.size):
         i = rows[t]
@@ -415,7 +429,7 @@ def _gradient_plain(pos, vals, vol, h, kid, eta2, indptr, indices, rows, out):
             for a in range(d):
                 dx = pos[i, a] - pos[j, a]
                 r2 += dx * dx
-            f = vol[j] * kernel_f(kid, math.sqrt(r2), h, d)
+            f = vol[j] * f_c(kc, math.sqrt(r2))
             for a in range(d):
                 dwa = f * (pos[i, a] - pos[j, a])
                 for c in range(k):
@@ -441,9 +455,10 @@ def gradient(pos, values, volume, h, *, corrected=True, kernel="cubic", eta=None
     return out[:, 0, :] if scalar else out
 
 
-@njit(parallel=True, cache=True)
+@njit(parallel=True, cache=True, fastmath=True)
 def _divergence(pos, vals, vol, h, kid, eta2, indptr, indices, rows, out):
     d = pos.shape[1]
+    kc = kernel_constants(kid, h, d)
     for t in prange(rows.size):
         i = rows[t]
         acc = 0.0
@@ -455,7 +470,7 @@ def _divergence(pos, vals, vol, h, kid, eta2, indptr, indices, rows, out):
                 rij = pos[i, a] - pos[j, a]
                 r2 += rij * rij
                 udotr += (vals[i, a] - vals[j, a]) * rij
-            acc += vol[j] * kernel_f(kid, math.sqrt(r2), h, d) * udotr
+            acc += vol[j] * f_c(kc, math.sqrt(r2)) * udotr
         out[i, 0] = -acc
 
 
@@ -471,9 +486,10 @@ def divergence(pos, velocity, volume, h, *, kernel="cubic", neighbours=None,
     return _finish(out, rows, True)
 
 
-@njit(parallel=True, cache=True)
+@njit(parallel=True, cache=True, fastmath=True)
 def _pressure_gradient(pos, vals, vol, h, kid, eta2, indptr, indices, rows, out):
     d = pos.shape[1]
+    kc = kernel_constants(kid, h, d)
     for t in prange(rows.size):
         i = rows[t]
         for p in range(indptr[i], indptr[i + 1]):
@@ -482,7 +498,7 @@ def _pressure_gradient(pos, vals, vol, h, kid, eta2, indptr, indices, rows, out)
             for a in range(d):
                 rij = pos[i, a] - pos[j, a]
                 r2 += rij * rij
-            f = vol[j] * kernel_f(kid, math.sqrt(r2), h, d) * (vals[i, 0] + vals[j, 0])
+            f = vol[j] * f_c(kc, math.sqrt(r2)) * (vals[i, 0] + vals[j, 0])
             for a in range(d):
                 out[i, a] += f * (pos[i, a] - pos[j, a])
 
@@ -497,13 +513,14 @@ def pressure_gradient(pos, pressure, volume, h, *, kernel="cubic", neighbours=No
     return _finish(out, rows, False)
 
 
-@njit(parallel=True, cache=True)
+@njit(parallel=True, cache=True, fastmath=True)
 def _interpolate(pos, vals, vol, h, kid, eta2, indptr, indices, rows, out):
     d = pos.shape[1]
+    kc = kernel_constants(kid, h, d)
     k = vals.shape[1]
     for t in prange(rows.size):
         i = rows[t]
-        w0 = vol[i] * kernel_eval(kid, 0.0, h, d)[0]
+        w0 = vol[i] * eval_c(kc, 0.0)[0]
         for c in range(k):
             out[i, c] = w0 * vals[i, c]
         for p in range(indptr[i], indptr[i + 1]):
@@ -512,7 +529,7 @@ def _interpolate(pos, vals, vol, h, kid, eta2, indptr, indices, rows, out):
             for a in range(d):
                 dx = pos[i, a] - pos[j, a]
                 r2 += dx * dx
-            w = vol[j] * kernel_eval(kid, math.sqrt(r2), h, d)[0]
+            w = vol[j] * eval_c(kc, math.sqrt(r2))[0]
             for c in range(k):
                 out[i, c] += w * vals[j, c]
 
@@ -541,9 +558,10 @@ def moment_trace(pos, volume, h, *, kernel="cubic", eta=None, neighbours=None,
     return _finish(out, rows, True)
 
 
-@njit(parallel=True, cache=True)
+@njit(parallel=True, cache=True, fastmath=True)
 def _moment_trace(pos, vol, h, kid, eta2, indptr, indices, rows, out):
     d = pos.shape[1]
+    kc = kernel_constants(kid, h, d)
     for t in prange(rows.size):
         i = rows[t]
         acc = 0.0
@@ -553,5 +571,5 @@ def _moment_trace(pos, vol, h, kid, eta2, indptr, indices, rows, out):
             for a in range(d):
                 dx = pos[j, a] - pos[i, a]
                 r2 += dx * dx
-            acc += vol[j] * kernel_f(kid, math.sqrt(r2), h, d) * r2 / (r2 + eta2) * r2
+            acc += vol[j] * f_c(kc, math.sqrt(r2)) * r2 / (r2 + eta2) * r2
         out[i, 0] = acc
