@@ -1,0 +1,1 @@
+"""asv benchmarks (see asv.conf.json).  Speed: time_*; accuracy: track_*."""
