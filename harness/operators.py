@@ -162,53 +162,53 @@ def _visc03(pos, vals, vol, h, kid, eta2, indptr, indices, rows, out):
     kc = kernel_constants(kid, h, d)
     k = vals.shape[1]
     for ch in prange((rows.size + CHUNK - 1) // CHUNK):
-      # scratch allocated once per chunk of rows, not once per particle
-      m = np.empty((d, d))
-      b = np.empty(d)
-      s = np.empty(k)
-      rhs = np.empty((d, k))
-      x = np.empty(d)
-      minv = np.empty((d, d))
-      for t in range(ch * CHUNK, min((ch + 1) * CHUNK, rows.size)):
-        i = rows[t]
-        m[:] = 0.0
-        b[:] = 0.0
-        s[:] = 0.0
-        rhs[:] = 0.0
-        for p in range(indptr[i], indptr[i + 1]):
-            j = indices[p]
-            r2 = 0.0
-            for a in range(d):
-                x[a] = pos[j, a] - pos[i, a]
-                r2 += x[a] * x[a]
-            w = vol[j] * f_c(kc, math.sqrt(r2)) * r2 / (r2 + eta2)
-            for a in range(d):
-                b[a] += w * x[a]
-                for bb in range(d):
-                    m[a, bb] += w * x[a] * x[bb]
-            for c in range(k):
-                du = vals[j, c] - vals[i, c]
-                s[c] -= w * du
+        # scratch allocated once per chunk of rows, not once per particle
+        m = np.empty((d, d))
+        b = np.empty(d)
+        s = np.empty(k)
+        rhs = np.empty((d, k))
+        x = np.empty(d)
+        minv = np.empty((d, d))
+        for t in range(ch * CHUNK, min((ch + 1) * CHUNK, rows.size)):
+            i = rows[t]
+            m[:] = 0.0
+            b[:] = 0.0
+            s[:] = 0.0
+            rhs[:] = 0.0
+            for p in range(indptr[i], indptr[i + 1]):
+                j = indices[p]
+                r2 = 0.0
                 for a in range(d):
-                    rhs[a, c] += w * du * x[a]
-        tr = 0.0
-        for a in range(d):
-            tr += m[a, a]
-        if tr == 0.0:
-            for c in range(k):
-                out[i, c] = 0.0
-            continue
-        _inverse_sym(m, d, minv)
-        for c in range(k):
-            # corrected gradient g = M^{-1} rhs (Eqs. 18-19); g . b removes
-            # the first-order Taylor term from the VISC-01 sum
-            gb = 0.0
+                    x[a] = pos[j, a] - pos[i, a]
+                    r2 += x[a] * x[a]
+                w = vol[j] * f_c(kc, math.sqrt(r2)) * r2 / (r2 + eta2)
+                for a in range(d):
+                    b[a] += w * x[a]
+                    for bb in range(d):
+                        m[a, bb] += w * x[a] * x[bb]
+                for c in range(k):
+                    du = vals[j, c] - vals[i, c]
+                    s[c] -= w * du
+                    for a in range(d):
+                        rhs[a, c] += w * du * x[a]
+            tr = 0.0
             for a in range(d):
-                ga = 0.0
-                for bb in range(d):
-                    ga += minv[a, bb] * rhs[bb, c]
-                gb += ga * b[a]
-            out[i, c] = -d / tr * (2.0 * s[c] + 2.0 * gb)
+                tr += m[a, a]
+            if tr == 0.0:
+                for c in range(k):
+                    out[i, c] = 0.0
+                continue
+            _inverse_sym(m, d, minv)
+            for c in range(k):
+                # corrected gradient g = M^{-1} rhs (Eqs. 18-19); g . b removes
+                # the first-order Taylor term from the VISC-01 sum
+                gb = 0.0
+                for a in range(d):
+                    ga = 0.0
+                    for bb in range(d):
+                        ga += minv[a, bb] * rhs[bb, c]
+                    gb += ga * b[a]
+                out[i, c] = -d / tr * (2.0 * s[c] + 2.0 * gb)
 
 
 @njit(parallel=True, cache=True, fastmath=True)
@@ -217,42 +217,42 @@ def _visc04(pos, vals, vol, h, kid, eta2, indptr, indices, rows, out):
     kc = kernel_constants(kid, h, d)
     k = vals.shape[1]
     for ch in prange((rows.size + CHUNK - 1) // CHUNK):
-      m = np.empty((d, d))
-      tt = np.empty((d, d, k))
-      x = np.empty(d)
-      minv = np.empty((d, d))
-      for t in range(ch * CHUNK, min((ch + 1) * CHUNK, rows.size)):
-        i = rows[t]
-        m[:] = 0.0
-        tt[:] = 0.0
-        for p in range(indptr[i], indptr[i + 1]):
-            j = indices[p]
-            r2 = 0.0
+        m = np.empty((d, d))
+        tt = np.empty((d, d, k))
+        x = np.empty(d)
+        minv = np.empty((d, d))
+        for t in range(ch * CHUNK, min((ch + 1) * CHUNK, rows.size)):
+            i = rows[t]
+            m[:] = 0.0
+            tt[:] = 0.0
+            for p in range(indptr[i], indptr[i + 1]):
+                j = indices[p]
+                r2 = 0.0
+                for a in range(d):
+                    x[a] = pos[j, a] - pos[i, a]
+                    r2 += x[a] * x[a]
+                q = vol[j] * f_c(kc, math.sqrt(r2)) / (r2 + eta2)
+                for a in range(d):
+                    for bb in range(a, d):
+                        qxx = q * x[a] * x[bb]
+                        m[a, bb] += qxx * r2
+                        for c in range(k):
+                            tt[a, bb, c] += qxx * (vals[i, c] - vals[j, c])
             for a in range(d):
-                x[a] = pos[j, a] - pos[i, a]
-                r2 += x[a] * x[a]
-            q = vol[j] * f_c(kc, math.sqrt(r2)) / (r2 + eta2)
-            for a in range(d):
-                for bb in range(a, d):
-                    qxx = q * x[a] * x[bb]
-                    m[a, bb] += qxx * r2
-                    for c in range(k):
-                        tt[a, bb, c] += qxx * (vals[i, c] - vals[j, c])
-        for a in range(d):
-            for bb in range(a):
-                m[a, bb] = m[bb, a]
-        if m[0, 0] == 0.0:
+                for bb in range(a):
+                    m[a, bb] = m[bb, a]
+            if m[0, 0] == 0.0:
+                for c in range(k):
+                    out[i, c] = 0.0
+                continue
+            _inverse_sym(m, d, minv)
             for c in range(k):
-                out[i, c] = 0.0
-            continue
-        _inverse_sym(m, d, minv)
-        for c in range(k):
-            acc = 0.0
-            for a in range(d):
-                acc += minv[a, a] * tt[a, a, c]
-                for bb in range(a + 1, d):
-                    acc += 2.0 * minv[a, bb] * tt[a, bb, c]
-            out[i, c] = -2.0 * acc
+                acc = 0.0
+                for a in range(d):
+                    acc += minv[a, a] * tt[a, a, c]
+                    for bb in range(a + 1, d):
+                        acc += 2.0 * minv[a, bb] * tt[a, bb, c]
+                out[i, c] = -2.0 * acc
 
 
 @dataclass(frozen=True)
@@ -387,33 +387,33 @@ def _gradient_corrected(pos, vals, vol, h, kid, eta2, indptr, indices, rows, out
     kc = kernel_constants(kid, h, d)
     k = vals.shape[1]
     for ch in prange((rows.size + CHUNK - 1) // CHUNK):
-      m = np.empty((d, d))
-      rhs = np.empty((d, k))
-      x = np.empty(d)
-      minv = np.empty((d, d))
-      for t in range(ch * CHUNK, min((ch + 1) * CHUNK, rows.size)):
-        i = rows[t]
-        m[:] = 0.0
-        rhs[:] = 0.0
-        for p in range(indptr[i], indptr[i + 1]):
-            j = indices[p]
-            r2 = 0.0
-            for a in range(d):
-                x[a] = pos[j, a] - pos[i, a]
-                r2 += x[a] * x[a]
-            w = vol[j] * f_c(kc, math.sqrt(r2)) * r2 / (r2 + eta2)
-            for a in range(d):
-                for bb in range(d):
-                    m[a, bb] += w * x[a] * x[bb]
-                for c in range(k):
-                    rhs[a, c] += w * (vals[j, c] - vals[i, c]) * x[a]
-        _inverse_sym(m, d, minv)
-        for c in range(k):
-            for a in range(d):
-                g = 0.0
-                for bb in range(d):
-                    g += minv[a, bb] * rhs[bb, c]
-                out[i, c, a] = g
+        m = np.empty((d, d))
+        rhs = np.empty((d, k))
+        x = np.empty(d)
+        minv = np.empty((d, d))
+        for t in range(ch * CHUNK, min((ch + 1) * CHUNK, rows.size)):
+            i = rows[t]
+            m[:] = 0.0
+            rhs[:] = 0.0
+            for p in range(indptr[i], indptr[i + 1]):
+                j = indices[p]
+                r2 = 0.0
+                for a in range(d):
+                    x[a] = pos[j, a] - pos[i, a]
+                    r2 += x[a] * x[a]
+                w = vol[j] * f_c(kc, math.sqrt(r2)) * r2 / (r2 + eta2)
+                for a in range(d):
+                    for bb in range(d):
+                        m[a, bb] += w * x[a] * x[bb]
+                    for c in range(k):
+                        rhs[a, c] += w * (vals[j, c] - vals[i, c]) * x[a]
+            _inverse_sym(m, d, minv)
+            for c in range(k):
+                for a in range(d):
+                    g = 0.0
+                    for bb in range(d):
+                        g += minv[a, bb] * rhs[bb, c]
+                    out[i, c, a] = g
 
 
 @njit(parallel=True, cache=True, fastmath=True)
