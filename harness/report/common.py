@@ -6,6 +6,7 @@ A report page is a list of *sections*; each section has an ``id``, a
 * ``{"type": "text", "text": str}``: one paragraph (escaped);
 * ``{"type": "verdict", "text": str}``: one highlighted paragraph (escaped);
 * ``{"type": "missing", "text": str}``: a note that something is absent;
+* ``{"type": "heading", "text": str}``: a sub-heading inside the section;
 * ``{"type": "table", "title": str, "html": str, "notes": [str]}``: a table
   rendered by :func:`table_html` (trusted HTML) with its notes below;
 * ``{"type": "figure", "src": str, "title": str, "caption": str}``: a PNG
@@ -104,7 +105,8 @@ def gates_section(gates: list[dict]) -> dict:
 
         def colour(row):
             css = "background-color:#d9f2d9" if row["result"] == "PASS" else "background-color:#f8d0d0"
-            return [css if c == "result" else "" for c in row.index]
+            return [css if c == "result" else "text-align:left; font-family:inherit"
+                    for c in row.index]
 
         blocks.append({"type": "text",
                        "text": f"{n_pass} of {len(df)} gates passed."})
@@ -129,20 +131,14 @@ def failed_section(records: list[dict]) -> dict | None:
 
 
 def formula_audit() -> list[dict]:
-    """``harness.audit.FORMULA_AUDIT`` if importable, else an empty list."""
-    try:
-        from ..audit import FORMULA_AUDIT
-    except Exception:  # the module may not exist yet, or be broken mid-edit
-        return []
-    return list(FORMULA_AUDIT or [])
+    """The rows of ``harness.audit.FORMULA_AUDIT``."""
+    from ..audit import FORMULA_AUDIT
+
+    return list(FORMULA_AUDIT)
 
 
 def audit_section() -> dict:
     rows = formula_audit()
-    if not rows:
-        return {"id": "audit", "title": "Formula audit", "blocks": [
-            {"type": "missing", "text": "The formula audit (harness.audit.FORMULA_AUDIT) "
-                                        "is not available."}]}
     cols = ["equation", "printed", "verdict", "implemented", "test"]
     df = pd.DataFrame(rows)
     df = df[[c for c in cols if c in df] + [c for c in df if c not in cols]]
@@ -150,14 +146,24 @@ def audit_section() -> dict:
         {"type": "text", "text": "Every printed equation of the paper that the harness "
                                  "implements, the verdict on it as printed, where it is "
                                  "implemented and the test that checks the verdict."},
-        {"type": "table", "title": "", "html": table_html(df, index=False),
-         "notes": []},
+        {"type": "table", "title": "",
+         "html": table_html(df, index=False, row_styles=_left_aligned), "notes": []},
     ]}
+
+
+def _left_aligned(row):
+    return ["text-align:left; font-family:inherit"] * len(row)
 
 
 # ---------------------------------------------------------------- figures
 def slug(text: str) -> str:
     return re.sub(r"[^a-z0-9]+", "_", text.lower()).strip("_")
+
+
+def clear_figures(out_dir: Path) -> None:
+    """Remove the ``fig*.png`` files of a previous build, so none is left stale."""
+    for f in Path(out_dir).glob("fig*.png"):
+        f.unlink()
 
 
 def save_figure(fig, out_dir: Path, name: str) -> str:

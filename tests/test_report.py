@@ -1,0 +1,109 @@
+"""The HTML report of a patch suite, built from a small set of real records."""
+import dataclasses
+import html
+import re
+
+import pytest
+
+from harness.cases import PatchCase, case_id
+from harness.reference import paper_table
+from harness.report import build_report
+
+MODELS = ("VISC-01", "VISC-02", "VISC-03", "VISC-04")
+FAILED_ID = "VISC-04-disordered-a1-n10-failedcase0"
+
+SUITE = {
+    "name": "patch-small", "kind": "patch", "path": "suites/patch-small.toml",
+    "description": "Patch test of Section 4 at two resolutions (test suite).",
+    "provenance": {"git_commit": "0123abcd", "python": "3.x", "numpy": "x", "numba": "x",
+                   "scipy": "x", "host": "testhost", "date": "2025-01-01T00:00:00"},
+}
+GATES = [
+    {"name": "gate_visc03_beats_visc01", "type": "ranking", "why": "VISC-03 is corrected",
+     "passed": True, "detail": "ok"},
+    {"name": "gate_uniform_order_visc03", "type": "order", "why": "second order on a lattice",
+     "passed": False, "detail": "k = 0.9 < 1.5"},
+]
+
+
+@pytest.fixture(scope="module")
+def records():
+    out = []
+    for n in (20, 40):
+        for model in MODELS:
+            for layout in ("uniform", "disordered"):
+                c = PatchCase(model=model, n=n, layout=layout, repeats=1)
+                out.append({"kind": "patch", **dataclasses.asdict(c), "case_id": case_id(c),
+                            "suite": SUITE["name"], "status": "ok", "wall_time_s": 0.1,
+                            **c.run()})
+    out.append({"kind": "patch", "model": "VISC-04", "n": 10, "layout": "disordered",
+                "amplitude": 1.0, "h_factor": 1.3, "kernel": "cubic", "boundary": "padded",
+                "dim": 2, "seed": 1, "case_id": FAILED_ID, "suite": SUITE["name"],
+                "status": "failed", "error": "LinAlgError: singular matrix <synthetic>",
+                "wall_time_s": 0.0})
+    return out
+
+
+@pytest.fixture(scope="module")
+def report(records, tmp_path_factory):
+    out = tmp_path_factory.mktemp("report")
+    path = build_report(SUITE, records, GATES, out)
+    return path, path.read_text(encoding="utf-8")
+
+
+def test_index_html_is_written(report):
+    path, page = report
+    assert path.name == "index.html" and path.exists()
+    assert page.lstrip().lower().startswith("<!doctype html>")
+    assert "http://" not in page and "https://" not in page  # opens offline
+
+
+def test_every_image_is_a_png_next_to_the_page(report):
+    path, page = report
+    srcs = re.findall(r'<img[^>]*\bsrc="([^"]+)"', page)
+    assert len(srcs) >= 5  # Figures 2-6 analogues
+    for src in srcs:
+        assert "/" not in src and src.endswith(".png")
+        f = path.parent / src
+        assert f.is_file() and f.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_page_content(report):
+    _, page = report
+    text = html.unescape(page)
+    for needle in ("Table 1", "Table 2", "Table 3", "Main comparison", "Formula audit",
+                   "Provenance", "0123abcd", SUITE["description"]):
+        assert needle in text
+    note = paper_table(1).query("note != ''")["note"].iloc[0]
+    assert note and note in text
+    for g in GATES:
+        assert g["name"] in text
+    assert "Failed cases" in text and FAILED_ID in text
+    assert "singular matrix <synthetic>" in text and "<synthetic>" not in page  # escaped
+
+
+def test_failed_record_is_excluded_from_the_physics(report):
+    _, page = report
+    # the failed case (n = 10) shows up only in the failed-cases table
+    assert page.count(FAILED_ID) == 1
+
+
+def test_missing_records_skip_figures_with_a_sentence(report):
+    _, text = report
+    assert "figure skipped" in text  # no amplitude sweep / truncated / h / kernel records
+
+
+def test_unknown_kind_raises(tmp_path, records):
+    with pytest.raises(ValueError, match="kind"):
+        build_report({**SUITE, "kind": "cavity-flow-xyz"}, records, GATES, tmp_path)
+    assert not (tmp_path / "index.html").exists()
+
+
+def test_all_failed_records_still_give_a_page(tmp_path):
+    (tmp_path / "fig_stale.png").write_bytes(b"old")
+    bad = [{"kind": "patch", "case_id": "x-1", "status": "failed", "error": "boom"}]
+    path = build_report(SUITE, bad, [], tmp_path)
+    text = html.unescape(path.read_text(encoding="utf-8"))
+    assert "x-1" in text and "boom" in text and "Table 1" in text
+    assert not (tmp_path / "fig_stale.png").exists()  # figures of an old build are removed
+    assert "<img" not in text
