@@ -25,14 +25,28 @@ def lattice(n, dim=2, pad=0, lo=0.0, hi=1.0):
     return pos, inside
 
 
-def perturb(pos, dx, amplitude, seed):
-    """r~ = r + amplitude (Rn - 1/2) dx with Rn from a scrambled Halton sequence.
+GENERATORS = ("halton", "random")
+
+
+def perturb(pos, dx, amplitude, seed, generator="halton"):
+    """r~ = r + amplitude (Rn - 1/2) dx, Rn in [0, 1)^d per particle.
 
     The paper (Section 4) perturbs by (Rn - 0.5) dr with Rn from a
-    quasi-random generator; amplitude = 1 is its setting.  Halton (not Sobol)
-    because it is balanced for any number of points, while Sobol wants 2^m.
+    quasi-random generator; amplitude = 1 is its setting.
+
+    * ``halton``: a scrambled Halton sequence (scipy.stats.qmc), taken in
+      lattice order.  Halton rather than Sobol because it is balanced for any
+      number of points, while Sobol wants 2^m.  Being low-discrepancy, it
+      gives a *structured* disorder whose character depends on the lattice
+      width (the patch report shows its effect on the errors).
+    * ``random``: independent uniform numbers (numpy's PCG64), for comparison.
     """
+    if generator not in GENERATORS:
+        raise ValueError(f"generator must be one of {GENERATORS}, got {generator!r}")
     if amplitude == 0:
         return pos.copy()
-    rn = qmc.Halton(d=pos.shape[1], scramble=True, seed=seed).random(pos.shape[0])
+    if generator == "halton":
+        rn = qmc.Halton(d=pos.shape[1], scramble=True, seed=seed).random(pos.shape[0])
+    else:
+        rn = np.random.default_rng(seed).random(pos.shape)
     return pos + amplitude * (rn - 0.5) * dx

@@ -2,7 +2,8 @@
 
 Exact Laplacian 12 sum_a x_a^2 (Section 4.1; in 2D 12(x^2 + y^2)).  Particles
 sit at the cell centres of an n^d lattice (n = 20 gives the paper's 400
-particles), optionally perturbed by r + amplitude (Rn - 1/2) dx (Halton Rn).
+particles), optionally perturbed by r + amplitude (Rn - 1/2) dx (Rn from a scrambled
+Halton sequence by default, or independent uniform random numbers).
 
 Boundaries:
 * ``padded`` (default): the lattice extends ceil(support/dx + amplitude/2) + 1
@@ -44,6 +45,7 @@ class PatchCase:
     n: int
     layout: str = "uniform"
     amplitude: float = 1.0
+    generator: str = "halton"
     h_factor: float = 1.3
     kernel: str = "cubic"
     boundary: str = "padded"
@@ -58,6 +60,8 @@ class PatchCase:
         require(self.n >= 2, "n", self.n, "particles per side must be >= 2")
         require(self.layout in LAYOUTS, "layout", self.layout, f"one of {LAYOUTS}")
         require(self.amplitude >= 0, "amplitude", self.amplitude, "must be >= 0")
+        require(self.generator in particles.GENERATORS, "generator", self.generator,
+                f"one of {particles.GENERATORS}")
         require(self.h_factor > 0, "h_factor", self.h_factor, "must be > 0")
         require(self.kernel in KERNELS, "kernel", self.kernel, f"one of {tuple(KERNELS)}")
         require(self.boundary in BOUNDARIES, "boundary", self.boundary, f"one of {BOUNDARIES}")
@@ -65,11 +69,14 @@ class PatchCase:
         require(self.eta_factor >= 0, "eta_factor", self.eta_factor, "must be >= 0")
         require(self.repeats >= 1, "repeats", self.repeats, "must be >= 1")
         if self.layout == "uniform":
-            # the amplitude means nothing on a lattice: one case, one id
+            # amplitude and generator mean nothing on a lattice: one case, one id
             object.__setattr__(self, "amplitude", 0.0)
+            object.__setattr__(self, "generator", "halton")
 
     def label(self) -> str:
         extra = "" if self.layout == "uniform" else f"-a{self.amplitude:g}"
+        if self.generator != "halton":
+            extra += f"-{self.generator}"
         return f"{self.model}-{self.layout}{extra}-n{self.n}"
 
     def run(self) -> dict:
@@ -85,7 +92,7 @@ def _layout(case: PatchCase):
         pad = 0
     sites, inside = particles.lattice(case.n, case.dim, pad)
     amp = case.amplitude if case.layout == "disordered" else 0.0
-    pos = particles.perturb(sites, dx, amp, case.seed)
+    pos = particles.perturb(sites, dx, amp, case.seed, case.generator)
     return sites, pos, inside, dx, h
 
 

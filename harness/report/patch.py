@@ -394,6 +394,50 @@ def _time_fig(main, out_dir):
     return [figure_block(fig, out_dir, "fig6_cpu_time", title, cap)]
 
 
+def standard_layouts(df: pd.DataFrame) -> tuple[pd.DataFrame, str]:
+    """Records with the paper's disorder (Halton) and the most common seed.
+
+    Everything but the generator/seed study uses these, so each (model, layout,
+    n, ...) has one record.
+    """
+    if df.empty:
+        return df, ""
+    note = ""
+    if "generator" in df:
+        df = df[df["generator"] == "halton"]
+    if "seed" in df and df["seed"].nunique() > 1:
+        seed = _mode(df["seed"])
+        df = df[df["seed"] == seed]
+        note = (f" Disordered layouts: scrambled Halton sequence, seed {seed} (the other seeds "
+                "and the random generator appear only in the generator/seed study).")
+    return df, note
+
+
+def _generator_fig(df, h, out_dir, used):
+    title = "Quasi-random (Halton) against random disorder, several seeds"
+    d = A.select(df, dict(kernel="cubic", boundary="padded", dim=2, layout="disordered"))
+    if len(d):
+        d = d[np.isclose(d["h_factor"].astype(float), h) & np.isclose(d["amplitude"], 1.0)]
+    if d.empty or "generator" not in d or d["generator"].nunique() < 2:
+        return [{"type": "missing", "text": f"{title}: needs disordered records of both "
+                                            "generators; figure skipped."}]
+    used.update(d["case_id"])
+    plot = d[["model", "N"]].assign(value=d["err_rel_l2"], panel=d["generator"],
+                                    seed=d["seed"].astype(int))
+    plot = plot.sort_values(["seed", "N"])
+    fig = F.variants_vs_n(plot, "seed", "relative L2 error",
+                          f"Disorder generator and seed (amplitude 1, h/dx = {h:g})",
+                          {"halton": "scrambled Halton (quasi-random, the paper's)",
+                           "random": "independent uniform random"})
+    cap = ("Relative L2 error against N with amplitude-1 disorder drawn from the scrambled "
+           "Halton sequence taken in lattice order (left) and from independent uniform random "
+           "numbers (right), one line style per seed. The Halton layout is low-discrepancy, "
+           "hence structured: its character changes with the lattice width, which is why the "
+           "errors jump between resolutions; the spread over seeds shows how much of any one "
+           "number is the particular layout. Not in the paper.")
+    return [figure_block(fig, out_dir, "fig_generator", title, cap)]
+
+
 def _variant_base(df, h, **fixed):
     """Cubic/padded/2D/h records (minus the keys overridden), uniform or amplitude 1."""
     where = dict(kernel="cubic", boundary="padded", dim=2)
@@ -585,6 +629,8 @@ def build(suite: dict, records: list[dict], gates: list[dict], out_dir) -> Path:
         df = df[df["kind"] == "patch"]
     if len(df) and "case_id" in df:
         df = df.drop_duplicates(subset="case_id", keep="last")
+    full = df
+    df, layout_note = standard_layouts(df)
     main, info = main_selection(df)
     used: set = set()
 
@@ -599,7 +645,7 @@ def build(suite: dict, records: list[dict], gates: list[dict], out_dir) -> Path:
         for k in ("eta_factor", "seed"):
             if k in info:
                 sel += f" Several values of {k} are present; only {k} = {info[k]} is used."
-        mc.append({"type": "text", "text": sel})
+        mc.append({"type": "text", "text": sel + layout_note})
     uni = main[main["layout"] == "uniform"] if len(main) else main
     dis = main[main["layout"] == "disordered"] if len(main) else main
     mc += error_table_blocks(uni, 1, "uniform", used)
@@ -621,9 +667,11 @@ def build(suite: dict, records: list[dict], gates: list[dict], out_dir) -> Path:
         figs += _boundary_fig(df, h, out_dir, used)
         figs += _h_fig(df, out_dir, used)
         figs += _kernel_fig(df, h, out_dir, used)
+        figs += _generator_fig(full, h, out_dir, used)
     if not figs:
         figs.append({"type": "missing", "text": "No ok records: no figure."})
-    unused = df[~df["case_id"].isin(used)] if len(df) and "case_id" in df else df.iloc[0:0]
+    unused = (full[~full["case_id"].isin(used)] if len(full) and "case_id" in full
+              else full.iloc[0:0])
     if len(unused):
         groups = unused.groupby(["kernel", "boundary", "dim", "layout"]).size()
         figs.append({"type": "text", "text":
