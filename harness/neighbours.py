@@ -9,6 +9,13 @@ of differences, to which j = i contributes nothing.
 
 2D positions are handled as 3D positions with one layer of cells in z, so one
 compiled code path serves both dimensions.
+
+Periodic boundaries: ``period`` gives the box length per axis (0 = not
+periodic); coordinates on a periodic axis are taken modulo its length, cells
+wrap around, and pairs are found at their minimum-image distance.  The
+period travels with the :class:`Neighbours`, and every operator uses the
+minimum-image separation when it is set, so a periodic flow needs no ghost
+particles.
 """
 from __future__ import annotations
 
@@ -29,6 +36,8 @@ class Neighbours:
     indptr: np.ndarray
     indices: np.ndarray
     radius: float
+    #: box length per axis, 0 where the axis is not periodic; shape (d,)
+    period: np.ndarray | None = None
 
     @property
     def n_pairs(self) -> int:
@@ -50,13 +59,14 @@ def _bounds(pos3):
 
 @njit(cache=True)
 def _bin(pos3, lo, cell, nc):
+    """Counting sort of the particles into cells; ``cell`` is (3,) per axis."""
     n = pos3.shape[0]
     ncell = nc[0] * nc[1] * nc[2]
     cid = np.empty(n, dtype=np.int64)
     for i in range(n):
         flat = 0
         for a in range(2, -1, -1):
-            k = int((pos3[i, a] - lo[a]) / cell)
+            k = int((pos3[i, a] - lo[a]) / cell[a])
             if k < 0:
                 k = 0
             elif k >= nc[a]:
@@ -126,6 +136,53 @@ def _scan(spos, rank, rows, cid, start, order, nc, reach, r2max, offset, buf, co
         counts[t] = k - offset[t]
 
 
+@njit(cache=True)
+def _wrap_cell(c, o, n, periodic):
+    k = c + o
+    if periodic:
+        return k % n
+    return k if 0 <= k < n else -1
+
+
+@njit(parallel=True, cache=True)
+def _scan_periodic(pos3, rows, cid, start, order, nc, reach, per, r2max, offset, buf,
+                   counts, count_only):
+    """As _scan, cell by cell with wrap-around and minimum-image distances."""
+    nx, ny, nz = nc[0], nc[1], nc[2]
+    for t in prange(rows.size):
+        i = rows[t]
+        cx, cy, cz = _cell_coords(cid[i], nx, ny)
+        k = 0 if count_only else offset[t]
+        rz = reach if nz > 1 else 0
+        for oz in range(-rz, rz + 1):
+            z = _wrap_cell(cz, oz, nz, per[2] > 0)
+            if z < 0:
+                continue
+            for oy in range(-reach, reach + 1):
+                y = _wrap_cell(cy, oy, ny, per[1] > 0)
+                if y < 0:
+                    continue
+                for ox in range(-reach, reach + 1):
+                    x = _wrap_cell(cx, ox, nx, per[0] > 0)
+                    if x < 0:
+                        continue
+                    c = (z * ny + y) * nx + x
+                    for s in range(start[c], start[c + 1]):
+                        j = order[s]
+                        if count_only:
+                            k += 1
+                            continue
+                        r2 = 0.0
+                        for a in range(3):
+                            d = pos3[i, a] - pos3[j, a]
+                            if per[a] > 0:
+                                d -= per[a] * np.floor(d / per[a] + 0.5)
+                            r2 += d * d
+                        buf[k] = j
+                        k += (r2 < r2max) & (j != i)
+        counts[t] = k if count_only else k - offset[t]
+
+
 @njit(parallel=True, cache=True)
 def _compact(rows, offset, buf, indptr, indices):
     for t in prange(rows.size):
@@ -136,12 +193,14 @@ def _compact(rows, offset, buf, indptr, indices):
             src += 1
 
 
-def find_neighbours(pos, radius, targets=None) -> Neighbours:
+def find_neighbours(pos, radius, targets=None, period=None) -> Neighbours:
     """All pairs closer than ``radius``, as CSR rows for the particles in ``targets``.
 
     ``pos`` is (N, d) with d in {2, 3}; ``targets`` is an optional boolean mask
     or index array; rows of particles outside it are left empty, but every
-    particle can appear as a neighbour.
+    particle can appear as a neighbour.  ``period`` (length d, 0 = open axis)
+    makes axes periodic with the origin at 0: coordinates are taken modulo
+    the length, and each periodic length must be at least 2.5 radius.
     """
     pos = np.ascontiguousarray(pos, dtype=np.float64)
     if pos.ndim != 2 or pos.shape[1] not in (2, 3):
@@ -151,13 +210,16 @@ def find_neighbours(pos, radius, targets=None) -> Neighbours:
     radius = float(radius)
     if not radius > 0:
         raise ValueError(f"radius must be positive, got {radius}")
-    n = pos.shape[0]
+    n, dim = pos.shape
+    per = _period(period, dim, radius)
     pos3 = np.zeros((n, 3))
-    pos3[:, : pos.shape[1]] = pos
+    pos3[:, :dim] = pos
     rows = _rows(targets, n)
     indptr = np.zeros(n + 1, dtype=np.int64)
     if n == 0:
-        return Neighbours(indptr, np.zeros(0, dtype=np.int32), radius)
+        return Neighbours(indptr, np.zeros(0, dtype=np.int32), radius, per[:dim])
+    if per.any():
+        return _find_periodic(pos3, rows, radius, per, dim, indptr)
     # cells of radius/REACH scanned REACH cells each way: REACH = 2 checks
     # (5/3)^d / 2^d... fewer candidates (42 instead of 61 per particle at
     # h = 1.3 dx in 2D).  A hair of extra size keeps every pair within REACH
@@ -165,7 +227,7 @@ def find_neighbours(pos, radius, targets=None) -> Neighbours:
     cell = radius / REACH * (1.0 + 1e-9)
     lo, hi = _bounds(pos3)
     nc = (np.floor((hi - lo) / cell).astype(np.int64) + 1)
-    cid, start, order = _bin(pos3, lo, cell, nc)
+    cid, start, order = _bin(pos3, lo, np.full(3, cell), nc)
     spos = pos3[order]
     rank = np.empty(n, dtype=np.int64)
     rank[order] = np.arange(n)
@@ -181,7 +243,53 @@ def find_neighbours(pos, radius, targets=None) -> Neighbours:
     np.cumsum(indptr, out=indptr)
     indices = np.empty(indptr[-1], dtype=np.int32)
     _compact(rows, offset, buf, indptr, indices)
-    return Neighbours(indptr, indices, radius)
+    return Neighbours(indptr, indices, radius, None)
+
+
+def _period(period, dim, radius):
+    per = np.zeros(3)
+    if period is None:
+        return per
+    p = np.asarray(period, dtype=float).ravel()
+    if p.size != dim or np.any(p < 0) or not np.isfinite(p).all():
+        raise ValueError(f"period must be {dim} non-negative lengths (0 = open), got {period!r}")
+    if np.any((p > 0) & (p < 2.5 * radius)):
+        raise ValueError(f"periodic length {p[p > 0].min()} is shorter than 2.5 x the "
+                         f"radius {radius}")
+    per[:dim] = p
+    return per
+
+
+def _find_periodic(pos3, rows, radius, per, dim, indptr):
+    n = pos3.shape[0]
+    for a in range(3):
+        if per[a] > 0:
+            pos3[:, a] = np.mod(pos3[:, a], per[a])
+    lo, hi = _bounds(pos3)
+    cellv = np.full(3, radius / REACH * (1.0 + 1e-9))
+    nc = np.floor((hi - lo) / cellv).astype(np.int64) + 1
+    for a in range(3):
+        if per[a] > 0:
+            # whole cells tile the box: at least 2 REACH + 1 so none is visited twice
+            lo[a] = 0.0
+            nc[a] = max(int(np.floor(per[a] / (radius / REACH))), 2 * REACH + 1)
+            cellv[a] = per[a] / nc[a]
+    cid, start, order = _bin(pos3, lo, cellv, nc)
+    cand = np.empty(rows.size, dtype=np.int64)
+    dummy = np.empty(0, dtype=np.int32)
+    _scan_periodic(pos3, rows, cid, start, order, nc, REACH, per, radius * radius,
+                   cand, dummy, cand, True)
+    offset = np.zeros(rows.size, dtype=np.int64)
+    np.cumsum(cand[:-1], out=offset[1:])
+    buf = np.empty(int(cand.sum()), dtype=np.int32)
+    counts = np.empty(rows.size, dtype=np.int64)
+    _scan_periodic(pos3, rows, cid, start, order, nc, REACH, per, radius * radius,
+                   offset, buf, counts, False)
+    indptr[rows + 1] = counts
+    np.cumsum(indptr, out=indptr)
+    indices = np.empty(indptr[-1], dtype=np.int32)
+    _compact(rows, offset, buf, indptr, indices)
+    return Neighbours(indptr, indices, radius, per[:dim].copy())
 
 
 def _rows(targets, n):
@@ -198,10 +306,15 @@ def _rows(targets, n):
     return rows
 
 
-def brute_force_pairs(pos, radius):
-    """O(N^2) reference for tests: sorted (i, j) pairs with 0 < |i-j| index, r < radius."""
+def brute_force_pairs(pos, radius, period=None):
+    """O(N^2) reference for tests: the set of (i, j), i != j, with r_ij < radius."""
     pos = np.asarray(pos, dtype=np.float64)
-    d2 = ((pos[:, None, :] - pos[None, :, :]) ** 2).sum(-1)
+    d = pos[:, None, :] - pos[None, :, :]
+    if period is not None:
+        p = np.asarray(period, dtype=float)
+        safe = np.where(p > 0, p, 1.0)
+        d = np.where(p > 0, d - safe * np.floor(d / safe + 0.5), d)
+    d2 = (d**2).sum(-1)
     i, j = np.nonzero(d2 < radius * radius)
     keep = i != j
     return set(zip(i[keep].tolist(), j[keep].tolist()))

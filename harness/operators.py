@@ -93,12 +93,28 @@ def _inverse_sym(m, d, out):
     return False
 
 
+@njit(cache=True, inline="always")
+def _sep(pos, i, j, a, per):
+    """x_a = (r_j - r_i)_a, the minimum image on periodic axes (per[a] > 0)."""
+    x = pos[j, a] - pos[i, a]
+    if per[a] > 0.0:
+        x -= per[a] * math.floor(x / per[a] + 0.5)
+    return x
+
+
+def _per(nb, pos):
+    if nb.period is None:
+        return np.zeros(pos.shape[1])
+    return np.ascontiguousarray(nb.period, dtype=np.float64)
+
+
 # --------------------------------------------------------------------------
 # Laplacian models: one compiled pair loop each, same signature
-#   (pos, vals, vol, h, kid, eta2, indptr, indices, rows, out)
+#   (pos, vals, vol, h, kid, eta2, indptr, indices, rows, per, out)
+# per: box length per axis for periodic neighbours (0 = open), see _sep
 # --------------------------------------------------------------------------
 @njit(parallel=True, cache=True, fastmath=True)
-def _visc01(pos, vals, vol, h, kid, eta2, indptr, indices, rows, out):
+def _visc01(pos, vals, vol, h, kid, eta2, indptr, indices, rows, per, out):
     d = pos.shape[1]
     kc = kernel_constants(kid, h, d)
     k = vals.shape[1]
@@ -108,7 +124,7 @@ def _visc01(pos, vals, vol, h, kid, eta2, indptr, indices, rows, out):
             j = indices[p]
             r2 = 0.0
             for a in range(d):
-                dx = pos[j, a] - pos[i, a]
+                dx = _sep(pos, i, j, a, per)
                 r2 += dx * dx
             w = vol[j] * f_c(kc, math.sqrt(r2)) * r2 / (r2 + eta2)
             for c in range(k):
@@ -118,7 +134,7 @@ def _visc01(pos, vals, vol, h, kid, eta2, indptr, indices, rows, out):
 
 
 @njit(parallel=True, cache=True, fastmath=True)
-def _visc02(pos, vals, vol, h, kid, eta2, indptr, indices, rows, out):
+def _visc02(pos, vals, vol, h, kid, eta2, indptr, indices, rows, per, out):
     d = pos.shape[1]
     kc = kernel_constants(kid, h, d)
     k = vals.shape[1]
@@ -128,7 +144,7 @@ def _visc02(pos, vals, vol, h, kid, eta2, indptr, indices, rows, out):
             j = indices[p]
             r2 = 0.0
             for a in range(d):
-                dx = pos[j, a] - pos[i, a]
+                dx = _sep(pos, i, j, a, per)
                 r2 += dx * dx
             r = math.sqrt(r2)
             d2w = eval_c(kc, r)[2]
@@ -138,7 +154,7 @@ def _visc02(pos, vals, vol, h, kid, eta2, indptr, indices, rows, out):
 
 
 @njit(parallel=True, cache=True, fastmath=True)
-def _visc02_printed(pos, vals, vol, h, kid, eta2, indptr, indices, rows, out):
+def _visc02_printed(pos, vals, vol, h, kid, eta2, indptr, indices, rows, per, out):
     d = pos.shape[1]
     kc = kernel_constants(kid, h, d)
     k = vals.shape[1]
@@ -148,7 +164,7 @@ def _visc02_printed(pos, vals, vol, h, kid, eta2, indptr, indices, rows, out):
             j = indices[p]
             r2 = 0.0
             for a in range(d):
-                dx = pos[j, a] - pos[i, a]
+                dx = _sep(pos, i, j, a, per)
                 r2 += dx * dx
             r = math.sqrt(r2)
             fac = eval_c(kc, r)[2] - f_c(kc, r)
@@ -157,7 +173,7 @@ def _visc02_printed(pos, vals, vol, h, kid, eta2, indptr, indices, rows, out):
 
 
 @njit(parallel=True, cache=True, fastmath=True)
-def _visc03(pos, vals, vol, h, kid, eta2, indptr, indices, rows, out):
+def _visc03(pos, vals, vol, h, kid, eta2, indptr, indices, rows, per, out):
     d = pos.shape[1]
     kc = kernel_constants(kid, h, d)
     k = vals.shape[1]
@@ -179,7 +195,7 @@ def _visc03(pos, vals, vol, h, kid, eta2, indptr, indices, rows, out):
                 j = indices[p]
                 r2 = 0.0
                 for a in range(d):
-                    x[a] = pos[j, a] - pos[i, a]
+                    x[a] = _sep(pos, i, j, a, per)
                     r2 += x[a] * x[a]
                 w = vol[j] * f_c(kc, math.sqrt(r2)) * r2 / (r2 + eta2)
                 for a in range(d):
@@ -212,7 +228,7 @@ def _visc03(pos, vals, vol, h, kid, eta2, indptr, indices, rows, out):
 
 
 @njit(parallel=True, cache=True, fastmath=True)
-def _visc04(pos, vals, vol, h, kid, eta2, indptr, indices, rows, out):
+def _visc04(pos, vals, vol, h, kid, eta2, indptr, indices, rows, per, out):
     d = pos.shape[1]
     kc = kernel_constants(kid, h, d)
     k = vals.shape[1]
@@ -229,7 +245,7 @@ def _visc04(pos, vals, vol, h, kid, eta2, indptr, indices, rows, out):
                 j = indices[p]
                 r2 = 0.0
                 for a in range(d):
-                    x[a] = pos[j, a] - pos[i, a]
+                    x[a] = _sep(pos, i, j, a, per)
                     r2 += x[a] * x[a]
                 q = vol[j] * f_c(kc, math.sqrt(r2)) / (r2 + eta2)
                 for a in range(d):
@@ -377,12 +393,12 @@ def laplacian(model, pos, values, volume, h, *, kernel="cubic", eta=None,
     pos, vals, scalar, vol, h, kid, eta, nb, rows = _prepare(
         pos, values, volume, h, kernel, eta, neighbours, targets)
     out = np.zeros_like(vals)
-    m.loop(pos, vals, vol, h, kid, eta * eta, nb.indptr, nb.indices, rows, out)
+    m.loop(pos, vals, vol, h, kid, eta * eta, nb.indptr, nb.indices, rows, _per(nb, pos), out)
     return _finish(out, rows, scalar)
 
 
 @njit(parallel=True, cache=True, fastmath=True)
-def _gradient_corrected(pos, vals, vol, h, kid, eta2, indptr, indices, rows, out):
+def _gradient_corrected(pos, vals, vol, h, kid, eta2, indptr, indices, rows, per, out):
     d = pos.shape[1]
     kc = kernel_constants(kid, h, d)
     k = vals.shape[1]
@@ -399,7 +415,7 @@ def _gradient_corrected(pos, vals, vol, h, kid, eta2, indptr, indices, rows, out
                 j = indices[p]
                 r2 = 0.0
                 for a in range(d):
-                    x[a] = pos[j, a] - pos[i, a]
+                    x[a] = _sep(pos, i, j, a, per)
                     r2 += x[a] * x[a]
                 w = vol[j] * f_c(kc, math.sqrt(r2)) * r2 / (r2 + eta2)
                 for a in range(d):
@@ -417,7 +433,7 @@ def _gradient_corrected(pos, vals, vol, h, kid, eta2, indptr, indices, rows, out
 
 
 @njit(parallel=True, cache=True, fastmath=True)
-def _gradient_plain(pos, vals, vol, h, kid, eta2, indptr, indices, rows, out):
+def _gradient_plain(pos, vals, vol, h, kid, eta2, indptr, indices, rows, per, out):
     d = pos.shape[1]
     kc = kernel_constants(kid, h, d)
     k = vals.shape[1]
@@ -427,11 +443,11 @@ def _gradient_plain(pos, vals, vol, h, kid, eta2, indptr, indices, rows, out):
             j = indices[p]
             r2 = 0.0
             for a in range(d):
-                dx = pos[i, a] - pos[j, a]
+                dx = -_sep(pos, i, j, a, per)
                 r2 += dx * dx
             f = vol[j] * f_c(kc, math.sqrt(r2))
             for a in range(d):
-                dwa = f * (pos[i, a] - pos[j, a])
+                dwa = f * (-_sep(pos, i, j, a, per))
                 for c in range(k):
                     out[i, c, a] += vals[j, c] * dwa
 
@@ -450,13 +466,13 @@ def gradient(pos, values, volume, h, *, corrected=True, kernel="cubic", eta=None
         pos, values, volume, h, kernel, eta, neighbours, targets)
     out = np.zeros((pos.shape[0], vals.shape[1], pos.shape[1]))
     loop = _gradient_corrected if corrected else _gradient_plain
-    loop(pos, vals, vol, h, kid, eta * eta, nb.indptr, nb.indices, rows, out)
+    loop(pos, vals, vol, h, kid, eta * eta, nb.indptr, nb.indices, rows, _per(nb, pos), out)
     out = _finish(out, rows, False)
     return out[:, 0, :] if scalar else out
 
 
 @njit(parallel=True, cache=True, fastmath=True)
-def _divergence(pos, vals, vol, h, kid, eta2, indptr, indices, rows, out):
+def _divergence(pos, vals, vol, h, kid, eta2, indptr, indices, rows, per, out):
     d = pos.shape[1]
     kc = kernel_constants(kid, h, d)
     for t in prange(rows.size):
@@ -467,7 +483,7 @@ def _divergence(pos, vals, vol, h, kid, eta2, indptr, indices, rows, out):
             r2 = 0.0
             udotr = 0.0
             for a in range(d):
-                rij = pos[i, a] - pos[j, a]
+                rij = -_sep(pos, i, j, a, per)
                 r2 += rij * rij
                 udotr += (vals[i, a] - vals[j, a]) * rij
             acc += vol[j] * f_c(kc, math.sqrt(r2)) * udotr
@@ -482,12 +498,12 @@ def divergence(pos, velocity, volume, h, *, kernel="cubic", neighbours=None,
     if vals.shape[1] != pos.shape[1]:
         raise ValueError("velocity must have one component per dimension")
     out = np.zeros((pos.shape[0], 1))
-    _divergence(pos, vals, vol, h, kid, 0.0, nb.indptr, nb.indices, rows, out)
+    _divergence(pos, vals, vol, h, kid, 0.0, nb.indptr, nb.indices, rows, _per(nb, pos), out)
     return _finish(out, rows, True)
 
 
 @njit(parallel=True, cache=True, fastmath=True)
-def _pressure_gradient(pos, vals, vol, h, kid, eta2, indptr, indices, rows, out):
+def _pressure_gradient(pos, vals, vol, h, kid, eta2, indptr, indices, rows, per, out):
     d = pos.shape[1]
     kc = kernel_constants(kid, h, d)
     for t in prange(rows.size):
@@ -496,11 +512,11 @@ def _pressure_gradient(pos, vals, vol, h, kid, eta2, indptr, indices, rows, out)
             j = indices[p]
             r2 = 0.0
             for a in range(d):
-                rij = pos[i, a] - pos[j, a]
+                rij = -_sep(pos, i, j, a, per)
                 r2 += rij * rij
             f = vol[j] * f_c(kc, math.sqrt(r2)) * (vals[i, 0] + vals[j, 0])
             for a in range(d):
-                out[i, a] += f * (pos[i, a] - pos[j, a])
+                out[i, a] += f * (-_sep(pos, i, j, a, per))
 
 
 def pressure_gradient(pos, pressure, volume, h, *, kernel="cubic", neighbours=None,
@@ -509,12 +525,13 @@ def pressure_gradient(pos, pressure, volume, h, *, kernel="cubic", neighbours=No
     pos, vals, _, vol, h, kid, eta, nb, rows = _prepare(
         pos, pressure, volume, h, kernel, 0.0, neighbours, targets)
     out = np.zeros((pos.shape[0], pos.shape[1]))
-    _pressure_gradient(pos, vals, vol, h, kid, 0.0, nb.indptr, nb.indices, rows, out)
+    _pressure_gradient(pos, vals, vol, h, kid, 0.0,
+        nb.indptr, nb.indices, rows, _per(nb, pos), out)
     return _finish(out, rows, False)
 
 
 @njit(parallel=True, cache=True, fastmath=True)
-def _interpolate(pos, vals, vol, h, kid, eta2, indptr, indices, rows, out):
+def _interpolate(pos, vals, vol, h, kid, eta2, indptr, indices, rows, per, out):
     d = pos.shape[1]
     kc = kernel_constants(kid, h, d)
     k = vals.shape[1]
@@ -527,7 +544,7 @@ def _interpolate(pos, vals, vol, h, kid, eta2, indptr, indices, rows, out):
             j = indices[p]
             r2 = 0.0
             for a in range(d):
-                dx = pos[i, a] - pos[j, a]
+                dx = -_sep(pos, i, j, a, per)
                 r2 += dx * dx
             w = vol[j] * eval_c(kc, math.sqrt(r2))[0]
             for c in range(k):
@@ -540,7 +557,7 @@ def interpolate(pos, values, volume, h, *, kernel="cubic", neighbours=None,
     pos, vals, scalar, vol, h, kid, eta, nb, rows = _prepare(
         pos, values, volume, h, kernel, 0.0, neighbours, targets)
     out = np.zeros_like(vals)
-    _interpolate(pos, vals, vol, h, kid, 0.0, nb.indptr, nb.indices, rows, out)
+    _interpolate(pos, vals, vol, h, kid, 0.0, nb.indptr, nb.indices, rows, _per(nb, pos), out)
     return _finish(out, rows, scalar)
 
 
@@ -554,12 +571,12 @@ def moment_trace(pos, volume, h, *, kernel="cubic", eta=None, neighbours=None,
     pos, _, _, vol, h, kid, eta, nb, rows = _prepare(
         pos, np.zeros(len(pos)), volume, h, kernel, eta, neighbours, targets)
     out = np.zeros((pos.shape[0], 1))
-    _moment_trace(pos, vol, h, kid, eta * eta, nb.indptr, nb.indices, rows, out)
+    _moment_trace(pos, vol, h, kid, eta * eta, nb.indptr, nb.indices, rows, _per(nb, pos), out)
     return _finish(out, rows, True)
 
 
 @njit(parallel=True, cache=True, fastmath=True)
-def _moment_trace(pos, vol, h, kid, eta2, indptr, indices, rows, out):
+def _moment_trace(pos, vol, h, kid, eta2, indptr, indices, rows, per, out):
     d = pos.shape[1]
     kc = kernel_constants(kid, h, d)
     for t in prange(rows.size):
@@ -569,7 +586,7 @@ def _moment_trace(pos, vol, h, kid, eta2, indptr, indices, rows, out):
             j = indices[p]
             r2 = 0.0
             for a in range(d):
-                dx = pos[j, a] - pos[i, a]
+                dx = _sep(pos, i, j, a, per)
                 r2 += dx * dx
             acc += vol[j] * f_c(kc, math.sqrt(r2)) * r2 / (r2 + eta2) * r2
         out[i, 0] = acc

@@ -63,3 +63,31 @@ def test_bad_input():
         find_neighbours(np.zeros((5, 2)), 0.0)
     with pytest.raises(ValueError, match="NaN"):
         find_neighbours(np.full((5, 2), np.nan), 0.1)
+
+
+@pytest.mark.parametrize("dim,period", [(2, (1.0, 0.0)), (2, (1.0, 0.8)), (3, (1.0, 1.0, 0.0)),
+                                        (3, (0.9, 1.0, 1.1))])
+def test_periodic_pairs_match_minimum_image_brute_force(dim, period):
+    rng = np.random.default_rng(11)
+    box = np.where(np.array(period) > 0, period, 1.0)
+    pos = rng.random((500 if dim == 2 else 700, dim)) * box
+    pos[:5] = 0.0                       # on the box edge
+    pos[5:10, 0] = period[0] * (1 - 1e-12)
+    radius = 0.12
+    nb = find_neighbours(pos, radius, period=period)
+    assert pairs_of(nb) == brute_force_pairs(pos, radius, period)
+    assert np.array_equal(nb.period, period)
+
+
+def test_periodic_wraps_coordinates_outside_the_box():
+    rng = np.random.default_rng(2)
+    pos = rng.random((300, 2))
+    shifted = pos + np.array([1.0, -2.0])  # whole periods away
+    a = pairs_of(find_neighbours(pos, 0.1, period=(1.0, 1.0)))
+    b = pairs_of(find_neighbours(shifted, 0.1, period=(1.0, 1.0)))
+    assert a == b
+
+
+def test_periodic_box_too_small_is_an_error():
+    with pytest.raises(ValueError, match="shorter than 2.5"):
+        find_neighbours(np.zeros((4, 2)), 0.5, period=(1.0, 0.0))

@@ -279,3 +279,28 @@ def test_other_kernels_keep_the_exactness_properties(kernel):
     g = np.array([1.0, 2.0])
     lap = run("VISC-03", pos, pos @ g, dx, h, inside, kernel=kernel)
     assert np.abs(lap).max() < 1e-9 / dx
+
+
+@pytest.mark.parametrize("model", MODELS)
+@pytest.mark.parametrize("amplitude", [0.0, 0.5])
+def test_periodic_box_without_ghosts(model, amplitude):
+    """A periodic lattice (no padding) gives the same Laplacian as a padded one."""
+    from harness import particles
+    from harness.kernels import support_radius
+    from harness.neighbours import find_neighbours
+
+    n = 24
+    dx, h = 1.0 / n, 1.3 / n
+    pos, _ = particles.lattice(n, 2, pad=0)
+    pos = particles.perturb(pos, dx, amplitude, seed=5) % 1.0
+    f = np.sin(2 * np.pi * pos[:, 0]) * np.cos(2 * np.pi * pos[:, 1])
+    nb = find_neighbours(pos, support_radius("cubic", h), period=(1.0, 1.0))
+    per = op.laplacian(model, pos, f, dx**2, h, neighbours=nb)
+    # the same particles plus explicit periodic images, evaluated on the originals
+    shifts = np.array([(a, b) for a in (-1, 0, 1) for b in (-1, 0, 1)], dtype=float)
+    big = np.concatenate([pos + s for s in shifts])
+    fb = np.tile(f, len(shifts))
+    mine = np.zeros(len(big), dtype=bool)
+    mine[4 * len(pos):5 * len(pos)] = True  # the (0, 0) shift
+    ref = op.laplacian(model, big, fb, dx**2, h, targets=mine)[mine]
+    assert np.allclose(per, ref, rtol=1e-10, atol=1e-10 * np.abs(ref).max())
