@@ -102,6 +102,17 @@ def _sep(pos, i, j, a, per):
     return x
 
 
+@njit(cache=True, inline="always")
+def pair_weight(kc, r2, vol_j, eta2):
+    """w_ij = V_j F(r) r^2 / (r^2 + eta^2) = V_j (r_ij . grad_i W_ij)/(r^2 + eta^2).
+
+    The one place the regularised pair weight is written: VISC-01 (Eq. 15),
+    VISC-03 (Eq. 17), the moment matrix of Eq. 19, the corrected gradient and
+    the PPE Laplacian of Eq. 14 (harness.isph.ppe) all use it.
+    """
+    return vol_j * f_c(kc, math.sqrt(r2)) * r2 / (r2 + eta2)
+
+
 def _per(nb, pos):
     if nb.period is None:
         return np.zeros(pos.shape[1])
@@ -126,7 +137,7 @@ def _visc01(pos, vals, vol, h, kid, eta2, indptr, indices, rows, per, out):
             for a in range(d):
                 dx = _sep(pos, i, j, a, per)
                 r2 += dx * dx
-            w = vol[j] * f_c(kc, math.sqrt(r2)) * r2 / (r2 + eta2)
+            w = pair_weight(kc, r2, vol[j], eta2)
             for c in range(k):
                 out[i, c] += w * (vals[i, c] - vals[j, c])
         for c in range(k):
@@ -197,7 +208,7 @@ def _visc03(pos, vals, vol, h, kid, eta2, indptr, indices, rows, per, out):
                 for a in range(d):
                     x[a] = _sep(pos, i, j, a, per)
                     r2 += x[a] * x[a]
-                w = vol[j] * f_c(kc, math.sqrt(r2)) * r2 / (r2 + eta2)
+                w = pair_weight(kc, r2, vol[j], eta2)
                 for a in range(d):
                     b[a] += w * x[a]
                     for bb in range(d):
@@ -417,7 +428,7 @@ def _gradient_corrected(pos, vals, vol, h, kid, eta2, indptr, indices, rows, per
                 for a in range(d):
                     x[a] = _sep(pos, i, j, a, per)
                     r2 += x[a] * x[a]
-                w = vol[j] * f_c(kc, math.sqrt(r2)) * r2 / (r2 + eta2)
+                w = pair_weight(kc, r2, vol[j], eta2)
                 for a in range(d):
                     for bb in range(d):
                         m[a, bb] += w * x[a] * x[bb]
@@ -588,5 +599,5 @@ def _moment_trace(pos, vol, h, kid, eta2, indptr, indices, rows, per, out):
             for a in range(d):
                 dx = _sep(pos, i, j, a, per)
                 r2 += dx * dx
-            acc += vol[j] * f_c(kc, math.sqrt(r2)) * r2 / (r2 + eta2) * r2
+            acc += pair_weight(kc, r2, vol[j], eta2) * r2
         out[i, 0] = acc

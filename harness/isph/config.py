@@ -1,0 +1,68 @@
+"""Solver parameters, with the defaults and where each comes from."""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from ..operators import ALL_MODELS, ETA_FACTOR
+
+
+@dataclass(frozen=True)
+class SolverConfig:
+    """Parameters of one ISPH run.
+
+    ``alpha``: weight of the density-invariance term of the mixed PPE source
+    (Eq. 13; the paper's 0.01).  ``dt``: fixed time step, or None for
+    min(cfl h / u_ref, visc h^2 / nu).  ``shifting``: Lind et al. (2012)
+    Fickian shifting with coefficient ``shift_a`` (their A = 2), clipped to
+    ``shift_max`` dx per step.  ``pressure_gradient``: "corrected" (Eqs.
+    18-19 on P_j - P_i, insensitive to the pressure level) or "symmetric"
+    (Eq. 3).  ``amg_every``: steps between rebuilds of the AMG preconditioner.
+    """
+
+    model: str
+    dx: float
+    nu: float
+    rho: float = 1.0
+    gravity: tuple = (0.0, 0.0)
+    kernel: str = "cubic"
+    h_factor: float = 1.3
+    eta_factor: float = ETA_FACTOR
+    dt: float | None = None
+    cfl: float = 0.25
+    visc_number: float = 0.125
+    u_ref: float = 1.0
+    alpha: float = 0.01
+    shifting: bool = True
+    shift_a: float = 2.0
+    shift_max: float = 0.1
+    pressure_gradient: str = "corrected"
+    ppe_rtol: float = 1e-8
+    ppe_maxiter: int = 500
+    amg_every: int = 10
+    skin: float = 0.2
+    period: tuple = field(default_factory=tuple)
+
+    def __post_init__(self):
+        if self.model not in ALL_MODELS:
+            raise ValueError(f"unknown viscosity model {self.model!r}; known: "
+                             f"{', '.join(ALL_MODELS)}")
+        for name in ("dx", "nu", "rho", "h_factor", "cfl", "u_ref"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"{name} must be > 0, got {getattr(self, name)!r}")
+        if self.pressure_gradient not in ("corrected", "symmetric"):
+            raise ValueError("pressure_gradient must be 'corrected' or 'symmetric'")
+        if not 0.0 <= self.alpha <= 1.0:
+            raise ValueError(f"alpha must lie in [0, 1], got {self.alpha}")
+
+    @property
+    def h(self) -> float:
+        return self.h_factor * self.dx
+
+    @property
+    def eta(self) -> float:
+        return self.eta_factor * self.h
+
+    def time_step(self) -> float:
+        if self.dt is not None:
+            return float(self.dt)
+        return min(self.cfl * self.h / self.u_ref, self.visc_number * self.h**2 / self.nu)

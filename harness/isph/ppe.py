@@ -1,0 +1,144 @@
+"""The pressure Poisson equation: Eq. 13 (consistent signs) with the Laplacian of Eq. 14.
+
+Eq. 14 with constant density is (1/rho) times the VISC-01 sum, so the
+matrix row of fluid particle i is  sum_j c_ij (P_i - P_j)  with
+c_ij = 2 w_ij, w_ij the registry's :func:`harness.operators.pair_weight`
+(negative).  We solve A P = -b with A = -L (symmetric positive definite on
+a uniform-volume particle set), wall pressures (Adami extrapolation of the
+previous iterate) moved to the right-hand side.
+
+Source (Eq. 13 audited): projecting u_{n+1} = u* - dt grad P / rho onto
+div u_{n+1} = 0 gives lap P = rho div u* / dt, and density invariance with
+the true continuity equation D rho / Dt = -rho div u gives
+lap P = (rho_0 - rho*) / dt^2.  The mixed source is therefore
+
+    lap P = alpha (rho_0 - rho*) / dt^2 + (1 - alpha) rho div u* / dt.
+
+Eq. 13 prints (alpha - 1) for the second weight (and the text writes the
+continuity equation as D rho/Dt = +rho div u); with alpha = 0.01 that sign
+drives the divergence up instead of down:
+``tests/test_isph.py::test_projection_reduces_divergence`` shows both.
+
+Null space: with walls the wall coupling makes A non-singular.  In a fully
+periodic box A 1 = 0: the source is projected to zero mean and a diagonal
+shift of 1e-10 times the mean diagonal removes the constant mode, so the
+solution is the zero-mean pressure.
+"""
+from __future__ import annotations
+
+import numpy as np
+import scipy.sparse as sp
+from numba import njit, prange
+from scipy.sparse.linalg import cg
+
+from ..operators import _sep, pair_weight
+
+
+@njit(parallel=True, cache=True)
+def _count(is_wall, rows, indptr, indices, counts):
+    for t in prange(rows.size):
+        i = rows[t]
+        c = 1
+        for p in range(indptr[i], indptr[i + 1]):
+            if not is_wall[indices[p]]:
+                c += 1
+        counts[t] = c
+
+
+@njit(parallel=True, cache=True)
+def _fill(pos, vol, is_wall, unknown, rows, kc, eta2, indptr, indices, per, p_wall,
+          rowptr, data, cols, rhs_wall):
+    d = pos.shape[1]
+    for t in prange(rows.size):
+        i = rows[t]
+        k = rowptr[t] + 1
+        diag = 0.0
+        acc = 0.0
+        for p in range(indptr[i], indptr[i + 1]):
+            j = indices[p]
+            r2 = 0.0
+            for a in range(d):
+                x = _sep(pos, i, j, a, per)
+                r2 += x * x
+            c = 2.0 * pair_weight(kc, r2, vol[j], eta2)
+            diag -= c
+            if is_wall[j]:
+                acc += c * p_wall[j]
+            else:
+                data[k] = c
+                cols[k] = unknown[j]
+                k += 1
+        data[rowptr[t]] = diag
+        cols[rowptr[t]] = t
+        rhs_wall[t] = acc
+
+
+def assemble(pos, vol, is_wall, kc, eta2, nb, per, pressure):
+    """A (fluid x fluid, CSR) and the wall term of the right-hand side.
+
+    A P_f = -b - wall_term reproduces  L_i(P) = b_i,  L the VISC-01 sum.
+    """
+    rows = np.flatnonzero(~is_wall).astype(np.int64)
+    unknown = np.full(len(pos), -1, dtype=np.int64)
+    unknown[rows] = np.arange(rows.size)
+    counts = np.empty(rows.size, dtype=np.int64)
+    _count(is_wall, rows, nb.indptr, nb.indices, counts)
+    rowptr = np.zeros(rows.size + 1, dtype=np.int64)
+    np.cumsum(counts, out=rowptr[1:])
+    data = np.empty(rowptr[-1])
+    cols = np.empty(rowptr[-1], dtype=np.int64)
+    wall_term = np.empty(rows.size)
+    _fill(pos, vol, is_wall, unknown, rows, kc, eta2, nb.indptr, nb.indices, per,
+          pressure, rowptr, data, cols, wall_term)
+    a = sp.csr_matrix((data, cols, rowptr), shape=(rows.size, rows.size))
+    return a, -wall_term, rows
+
+
+def source(rho, alpha, dt, density_ratio, div_u):
+    """Right-hand side of Eq. 13 with the consistent sign (see module doc)."""
+    return alpha * rho * (1.0 - density_ratio) / dt**2 + (1.0 - alpha) * rho * div_u / dt
+
+
+def source_printed(rho, alpha, dt, density_ratio, div_u):
+    """Eq. 13 exactly as printed, (alpha - 1) on the divergence term: tests only."""
+    return alpha * rho * (1.0 - density_ratio) / dt**2 + (alpha - 1.0) * rho * div_u / dt
+
+
+class PressureSolver:
+    """CG preconditioned by pyamg smoothed aggregation, rebuilt every few steps."""
+
+    def __init__(self, rtol=1e-8, maxiter=500, rebuild_every=10):
+        self.rtol = rtol
+        self.maxiter = maxiter
+        self.rebuild_every = rebuild_every
+        self._ml = None
+        self._size = None
+        self.last_iterations = 0
+        self.last_residual = 0.0
+
+    def solve(self, a, rhs, x0, step, singular=False):
+        import pyamg
+
+        if singular:
+            rhs = rhs - rhs.mean()
+            a = a + sp.identity(a.shape[0], format="csr") * (1e-10 * a.diagonal().mean())
+        if (self._ml is None or self._size != a.shape[0]
+                or step % self.rebuild_every == 0):
+            self._ml = pyamg.smoothed_aggregation_solver(a, symmetry="symmetric")
+            self._size = a.shape[0]
+        iters = [0]
+
+        def count(_):
+            iters[0] += 1
+
+        norm_b = np.linalg.norm(rhs)
+        if norm_b == 0.0:
+            self.last_iterations, self.last_residual = 0, 0.0
+            return np.zeros_like(rhs), True
+        x, info = cg(a, rhs, x0=x0, rtol=self.rtol, maxiter=self.maxiter,
+                     M=self._ml.aspreconditioner(cycle="V"), callback=count)
+        self.last_iterations = iters[0]
+        self.last_residual = float(np.linalg.norm(rhs - a @ x) / norm_b)
+        if singular:
+            x = x - x.mean()
+        return x, info == 0

@@ -1,0 +1,273 @@
+"""The two-step projection ISPH solver of Section 2 (Eqs. 7-14).
+
+One step, from (r_n, u_n, p_n):
+
+1. neighbours at r_n; wall ghost velocities (Adami 2012); viscous term
+   lap u by the configured registry model (targets: fluid);
+2. prediction (Eqs. 7-9): u* = u_n + dt (nu lap u + g), r* = r_n + dt u*;
+3. neighbours at r*; wall pressures extrapolated from the last pressure;
+   density ratio rho*/rho_0 (Eq. 1 summation over the reference density of
+   t = 0) and div u* (Eq. 4, walls at their prescribed velocity);
+4. PPE (Eqs. 13-14, consistent signs, see :mod:`.ppe`) for the fluid
+   pressure; wall pressures updated from it;
+5. correction (Eqs. 10-11): u_{n+1} = u* - dt grad p / rho at r*;
+6. position update (Eq. 12): r_{n+1} = r_n + dt (u_n + u_{n+1}) / 2;
+7. shifting (Lind et al. 2012) at r_{n+1}, if enabled.
+
+Neighbour lists carry a skin (``skin`` dx beyond the support) so the list
+built for shifting serves the next step's viscous term; the shift is
+clipped below half the skin, so no pair can be missed.
+
+A run stops with :class:`SolverDiverged` (reason and step) on NaN,
+|u| > 10 u_ref, a fluid particle leaving the domain, or a PPE that does not
+converge.  Checkpoints are written atomically every ``checkpoint_every``
+steps; :meth:`Solver.resume` continues from the last one.
+"""
+from __future__ import annotations
+
+import time
+from collections import defaultdict
+from pathlib import Path
+
+import numpy as np
+
+from .. import operators
+from ..kernels import kernel_constants, kernel_id, support_radius
+from ..neighbours import find_neighbours
+from . import ppe, shifting, walls
+from .config import SolverConfig
+from .state import FlowState
+
+SERIES = ("t", "kinetic_energy", "max_div", "density_error", "ppe_iterations",
+          "ppe_residual", "max_speed")
+
+
+class SolverDiverged(RuntimeError):
+    """The run blew up; ``reason`` and ``step`` say how and when."""
+
+    def __init__(self, reason: str, step: int, t: float):
+        super().__init__(f"diverged at step {step} (t = {t:.6g}): {reason}")
+        self.reason = reason
+        self.step = step
+        self.t = t
+
+
+class Solver:
+    """Advance a :class:`FlowState` with a :class:`SolverConfig`.
+
+    ``domain``: (lo, hi) arrays; a fluid particle outside [lo - 2h, hi + 2h]
+    on a non-periodic axis counts as a blow-up.
+    """
+
+    def __init__(self, config: SolverConfig, state: FlowState, *, domain=None,
+                 checkpoint: str | Path | None = None, checkpoint_every: int = 0,
+                 series_every: int = 1):
+        self.cfg = config
+        self.state = state
+        d = state.pos.shape[1]
+        self.dim = d
+        self.h = config.h
+        self.kid = kernel_id(config.kernel)
+        self.kc = kernel_constants(self.kid, self.h, d)
+        self.support = support_radius(config.kernel, self.h)
+        self.radius = self.support + config.skin * config.dx
+        self.volume = np.full(len(state.pos), config.dx**d)
+        self.gvec = np.zeros(d)
+        self.gvec[:len(config.gravity)] = config.gravity
+        self.per = np.zeros(d)
+        if config.period:
+            self.per[:] = config.period
+        self.periodic = self.per.any()
+        self.domain = domain
+        self.dt = config.time_step()
+        self.checkpoint = Path(checkpoint) if checkpoint else None
+        self.checkpoint_every = int(checkpoint_every)
+        if self.checkpoint_every and self.checkpoint_every % config.amg_every:
+            raise ValueError("checkpoint_every must be a multiple of amg_every "
+                             "(so a resumed run rebuilds its preconditioner on the same steps)")
+        self.series_every = max(1, int(series_every))
+        self.pressure_solver = ppe.PressureSolver(config.ppe_rtol, config.ppe_maxiter,
+                                                  config.amg_every)
+        self.timers = defaultdict(float)
+        self._nb = None
+        if state.density_ref is None:
+            state.density_ref = self._density(state.pos, self._neighbours(state.pos))
+        for key in SERIES:
+            state.series.setdefault(key, [])
+        self.fluid = state.fluid
+
+    # ------------------------------------------------------------ helpers
+    def _neighbours(self, pos):
+        t0 = time.perf_counter()
+        nb = find_neighbours(pos, self.radius, period=self.per if self.periodic else None)
+        self.timers["neighbours"] += time.perf_counter() - t0
+        return nb
+
+    def _density(self, pos, nb):
+        return operators.interpolate(pos, np.ones(len(pos)), self.volume, self.h,
+                                     kernel=self.cfg.kernel, neighbours=nb)
+
+    def _wrap(self, pos):
+        if self.periodic:
+            for a in range(self.dim):
+                if self.per[a] > 0:
+                    pos[:, a] = np.mod(pos[:, a], self.per[a])
+        return pos
+
+    def _ghost(self, pos, vel, nb):
+        out = np.empty_like(vel)
+        walls.ghost_velocity(pos, vel, self.state.is_wall, self.kc, nb.indptr, nb.indices,
+                             self._per(nb), out)
+        return out
+
+    def _per(self, nb):
+        return operators._per(nb, self.state.pos)
+
+    def _wall_pressure(self, pos, pressure, nb):
+        walls.wall_pressure(pos, pressure, self.state.is_wall, self.cfg.rho, self.gvec,
+                            self.kc, nb.indptr, nb.indices, self._per(nb))
+
+    # ------------------------------------------------------------ the step
+    def step(self):
+        cfg, st, dt = self.cfg, self.state, self.dt
+        fluid, h, kernel = self.fluid, self.h, cfg.kernel
+        tm = self.timers
+
+        self._check()
+        nb = self._nb if self._nb is not None else self._neighbours(st.pos)
+        t0 = time.perf_counter()
+        u_ext = self._ghost(st.pos, st.velocity, nb)
+        lap_u = operators.laplacian(cfg.model, st.pos, u_ext, self.volume, h, kernel=kernel,
+                                    eta=cfg.eta, neighbours=nb, targets=fluid)
+        tm["viscous"] += time.perf_counter() - t0
+
+        u_star = st.velocity.copy()
+        u_star[fluid] += dt * (cfg.nu * lap_u[fluid] + self.gvec)
+        r_star = st.pos.copy()
+        r_star[fluid] += dt * u_star[fluid]
+        self._wrap(r_star)
+        if not np.isfinite(r_star).all():
+            raise SolverDiverged("NaN in the predicted velocity", st.step, st.t)
+
+        nb_s = self._neighbours(r_star)
+        t0 = time.perf_counter()
+        pressure = st.pressure.copy()
+        self._wall_pressure(r_star, pressure, nb_s)
+        ratio = self._density(r_star, nb_s) / st.density_ref
+        div = operators.divergence(r_star, u_star, self.volume, h, kernel=kernel,
+                                   neighbours=nb_s, targets=fluid)
+        a, wall_term, rows = ppe.assemble(r_star, self.volume, st.is_wall, self.kc,
+                                          cfg.eta**2, nb_s, self._per(nb_s), pressure)
+        b = ppe.source(cfg.rho, cfg.alpha, dt, ratio[rows], div[rows])
+        tm["ppe_assembly"] += time.perf_counter() - t0
+
+        t0 = time.perf_counter()
+        p_f, ok = self.pressure_solver.solve(a, -b + wall_term, pressure[rows], st.step,
+                                             singular=not st.is_wall.any())
+        tm["ppe_solve"] += time.perf_counter() - t0
+        if not ok or not np.isfinite(p_f).all():
+            raise SolverDiverged(
+                f"PPE did not converge (residual {self.pressure_solver.last_residual:.2e} "
+                f"after {self.pressure_solver.last_iterations} iterations)", st.step, st.t)
+
+        t0 = time.perf_counter()
+        pressure[rows] = p_f
+        self._wall_pressure(r_star, pressure, nb_s)
+        if cfg.pressure_gradient == "corrected":
+            grad_p = operators.gradient(r_star, pressure, self.volume, h, corrected=True,
+                                        kernel=kernel, neighbours=nb_s, targets=fluid)
+        else:
+            grad_p = operators.pressure_gradient(r_star, pressure, self.volume, h,
+                                                 kernel=kernel, neighbours=nb_s,
+                                                 targets=fluid)
+        u_new = u_star.copy()
+        u_new[fluid] -= dt / cfg.rho * grad_p[fluid]
+        r_new = st.pos.copy()
+        r_new[fluid] += 0.5 * dt * (st.velocity[fluid] + u_new[fluid])
+        self._wrap(r_new)
+        tm["correction"] += time.perf_counter() - t0
+
+        nb_n = self._neighbours(r_new)
+        if cfg.shifting:
+            t0 = time.perf_counter()
+            dr = shifting.shift_vectors(r_new, u_new, fluid, self.volume, h, dt, cfg.shift_a,
+                                        min(cfg.shift_max, 0.45 * cfg.skin) * cfg.dx,
+                                        kernel=kernel, neighbours=nb_n)
+            u_ext_n = self._ghost(r_new, u_new, nb_n)
+            u_new = shifting.carry_velocity(r_new, u_ext_n, dr, fluid, self.volume, h,
+                                            kernel=kernel, neighbours=nb_n)
+            u_new[~fluid] = st.velocity[~fluid]
+            r_new = self._wrap(r_new + dr)
+            tm["shifting"] += time.perf_counter() - t0
+
+        st.pos, st.velocity, st.pressure = r_new, u_new, pressure
+        self._nb = nb_n
+        st.step += 1
+        st.t += dt
+        self._check()
+        if st.step % self.series_every == 0:
+            self._record(r_star, u_star, nb_s, ratio)
+
+    def _record(self, r_star, u_star, nb_s, ratio):
+        st, fluid = self.state, self.fluid
+        div_new = operators.divergence(st.pos, st.velocity, self.volume, self.h,
+                                       kernel=self.cfg.kernel, neighbours=self._nb,
+                                       targets=fluid)
+        s = st.series
+        s["t"].append(st.t)
+        s["kinetic_energy"].append(float(0.5 * self.cfg.rho * (self.volume[fluid] *
+                                         (st.velocity[fluid] ** 2).sum(1)).sum()))
+        s["max_div"].append(float(np.abs(div_new[fluid]).max()))
+        s["density_error"].append(float(np.abs(ratio[fluid] - 1.0).max()))
+        s["ppe_iterations"].append(int(self.pressure_solver.last_iterations))
+        s["ppe_residual"].append(float(self.pressure_solver.last_residual))
+        s["max_speed"].append(float(np.sqrt((st.velocity[fluid] ** 2).sum(1).max())))
+
+    def _check(self):
+        st, fluid = self.state, self.fluid
+        vel = st.velocity[fluid]
+        if not (np.isfinite(vel).all() and np.isfinite(st.pos).all()):
+            raise SolverDiverged("NaN in the velocity or positions", st.step, st.t)
+        vmax = float(np.sqrt((vel**2).sum(1).max())) if len(vel) else 0.0
+        if vmax > 10.0 * self.cfg.u_ref:
+            raise SolverDiverged(f"|u| = {vmax:.3g} > 10 u_ref", st.step, st.t)
+        if self.domain is not None:
+            lo, hi = (np.asarray(v, dtype=float) for v in self.domain)
+            margin = 2.0 * self.h
+            p = st.pos[fluid]
+            open_axes = self.per == 0
+            out = ((p < lo - margin) | (p > hi + margin))[:, open_axes].any(axis=1)
+            if out.any():
+                raise SolverDiverged(f"{int(out.sum())} fluid particle(s) left the domain",
+                                     st.step, st.t)
+
+    # ------------------------------------------------------------ running
+    def run(self, t_end: float, *, callback=None):
+        """Advance to t_end (to within half a step); checkpoints as configured."""
+        n_steps = int(round(t_end / self.dt))
+        while self.state.step < n_steps:
+            self.step()
+            if (self.checkpoint is not None and self.checkpoint_every
+                    and self.state.step % self.checkpoint_every == 0):
+                t0 = time.perf_counter()
+                self.state.save(self.checkpoint)
+                self.timers["checkpoint"] += time.perf_counter() - t0
+            if callback is not None:
+                callback(self)
+        return self.state
+
+    @classmethod
+    def resume(cls, config, initial_state, checkpoint, **kw):
+        """A solver starting from ``checkpoint`` if it exists, else from ``initial_state``."""
+        checkpoint = Path(checkpoint)
+        state = FlowState.load(checkpoint) if checkpoint.exists() else initial_state
+        return cls(config, state, checkpoint=checkpoint, **kw)
+
+    def probe(self, points, field="velocity"):
+        """Shepard-normalised SPH interpolation of a fluid field at arbitrary points."""
+        from .probes import shepard
+
+        values = getattr(self.state, field)
+        return shepard(self.state.pos, values, self.fluid, np.asarray(points, dtype=float),
+                       self.volume, self.h, self.cfg.kernel,
+                       self.per if self.periodic else None)

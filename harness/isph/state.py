@@ -1,0 +1,64 @@
+"""The flow state and its checkpoints."""
+from __future__ import annotations
+
+import os
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+
+@dataclass
+class FlowState:
+    """Particles: fluid ones move; wall ones are fixed with a prescribed velocity.
+
+    ``velocity`` of a wall particle is its prescribed (wall) velocity.
+    """
+
+    pos: np.ndarray
+    velocity: np.ndarray
+    is_wall: np.ndarray
+    pressure: np.ndarray = None
+    t: float = 0.0
+    step: int = 0
+    #: reference summation density / rho per particle (measured at t = 0)
+    density_ref: np.ndarray = None
+    series: dict = field(default_factory=dict)
+
+    def __post_init__(self):
+        self.pos = np.ascontiguousarray(self.pos, dtype=np.float64)
+        n, d = self.pos.shape
+        self.velocity = np.ascontiguousarray(self.velocity, dtype=np.float64).reshape(n, d)
+        self.is_wall = np.asarray(self.is_wall, dtype=bool).reshape(n)
+        if self.pressure is None:
+            self.pressure = np.zeros(n)
+
+    @property
+    def fluid(self) -> np.ndarray:
+        return ~self.is_wall
+
+    def save(self, path) -> None:
+        """Write a checkpoint atomically (temporary file, then rename)."""
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".tmp-", suffix=".npz")
+        os.close(fd)
+        try:
+            series = {f"series_{k}": np.asarray(v) for k, v in self.series.items()}
+            np.savez(tmp, pos=self.pos, velocity=self.velocity, is_wall=self.is_wall,
+                     pressure=self.pressure, t=self.t, step=self.step,
+                     density_ref=self.density_ref, **series)
+            os.replace(tmp, path)
+        except BaseException:
+            Path(tmp).unlink(missing_ok=True)
+            raise
+
+    @classmethod
+    def load(cls, path) -> "FlowState":
+        with np.load(path, allow_pickle=False) as z:
+            series = {k[len("series_"):]: z[k].tolist() for k in z.files
+                      if k.startswith("series_")}
+            return cls(pos=z["pos"], velocity=z["velocity"], is_wall=z["is_wall"],
+                       pressure=z["pressure"], t=float(z["t"]), step=int(z["step"]),
+                       density_ref=z["density_ref"], series=series)

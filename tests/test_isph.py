@@ -1,0 +1,185 @@
+"""ISPH solver pieces: projection, PPE matrix, walls, shifting, checkpoints, blow-ups."""
+import numpy as np
+import pytest
+
+from harness import operators as op
+from harness import particles
+from harness.isph import FlowState, Solver, SolverConfig, SolverDiverged, ppe, shifting, walls
+from harness.kernels import kernel_constants, kernel_id, support_radius
+from harness.neighbours import find_neighbours
+
+
+def periodic_box(n, amplitude=0.0, seed=1):
+    dx = 1.0 / n
+    h = 1.3 * dx
+    pos, _ = particles.lattice(n, 2, pad=0)
+    pos = particles.perturb(pos, dx, amplitude, seed) % 1.0
+    nb = find_neighbours(pos, support_radius("cubic", h), period=(1.0, 1.0))
+    return pos, dx, h, nb
+
+
+def project(pos, dx, h, nb, u, source):
+    vol = np.full(len(pos), dx * dx)
+    wall = np.zeros(len(pos), dtype=bool)
+    div = op.divergence(pos, u, vol, h, neighbours=nb)
+    kc = kernel_constants(kernel_id("cubic"), h, 2)
+    a, wall_term, rows = ppe.assemble(pos, vol, wall, kc, (0.01 * h) ** 2, nb, nb.period,
+                                      np.zeros(len(pos)))
+    dt = 1e-3
+    b = source(1.0, 0.01, dt, np.ones(len(pos)), div)
+    p, ok = ppe.PressureSolver().solve(a, -b + wall_term, np.zeros(len(pos)), 0, singular=True)
+    assert ok
+    u_new = u - dt * op.gradient(pos, p, vol, h, neighbours=nb)
+    div_new = op.divergence(pos, u_new, vol, h, neighbours=nb)
+    return np.sqrt(np.mean(div**2)), np.sqrt(np.mean(div_new**2))
+
+
+@pytest.mark.parametrize("amplitude", [0.0, 0.3])
+def test_projection_reduces_divergence(amplitude):
+    """Eq. 13 with the consistent sign removes > 90 % of a manufactured divergence;
+    as printed ((alpha - 1) on the divergence term) it increases it."""
+    pos, dx, h, nb = periodic_box(40, amplitude)
+    u = np.stack([np.sin(2 * np.pi * pos[:, 0]), np.cos(2 * np.pi * pos[:, 1])], 1)
+    before, after = project(pos, dx, h, nb, u, ppe.source)
+    assert after < 0.1 * before
+    before_p, after_p = project(pos, dx, h, nb, u, ppe.source_printed)
+    assert after_p > before_p
+
+
+def test_ppe_matrix_is_minus_the_visc01_laplacian():
+    pos, dx, h, nb = periodic_box(24, 0.5)
+    vol = np.full(len(pos), dx * dx)
+    kc = kernel_constants(kernel_id("cubic"), h, 2)
+    a, _, _ = ppe.assemble(pos, vol, np.zeros(len(pos), bool), kc, (0.01 * h) ** 2, nb,
+                           nb.period, np.zeros(len(pos)))
+    p = np.sin(2 * np.pi * pos[:, 0]) * np.cos(4 * np.pi * pos[:, 1])
+    lap = op.laplacian("VISC-01", pos, p, vol, h, neighbours=nb)
+    assert np.abs(a @ p + lap).max() < 1e-12 * np.abs(lap).max()
+    assert abs(a - a.T).max() < 1e-12 * abs(a).max()  # symmetric: CG applies
+
+
+def channel(n=20, layers=4):
+    """Fluid on [0,1) x (0,1) periodic in x, wall layers below y = 0 and above y = 1."""
+    dx = 1.0 / n
+    pos, inside = particles.lattice(n, 2, pad=layers)
+    keep = (pos[:, 0] > 0) & (pos[:, 0] < 1)
+    pos = pos[keep]
+    wall = (pos[:, 1] < 0) | (pos[:, 1] > 1)
+    return pos, wall, dx
+
+
+def test_ghost_velocity_no_slip():
+    pos, wall, dx = channel()
+    h = 1.3 * dx
+    nb = find_neighbours(pos, support_radius("cubic", h), period=(1.0, 0.0))
+    kc = kernel_constants(0, h, 2)
+    vel = np.zeros_like(pos)
+    vel[~wall, 0] = 0.7
+    out = np.empty_like(vel)
+    walls.ghost_velocity(pos, vel, wall, kc, nb.indptr, nb.indices, nb.period, out)
+    # wall particles with fluid within the support (2.6 dx): the first two layers
+    near = wall & (np.abs(pos[:, 1] - 0.5) < 0.5 + 2.0 * dx)
+    assert np.allclose(out[near, 0], -0.7)      # 2 * 0 - 0.7: the wall velocity is 0
+    assert np.array_equal(out[~wall], vel[~wall])
+    vel[wall, 0] = 0.7                          # a wall moving with the fluid: no shear
+    walls.ghost_velocity(pos, vel, wall, kc, nb.indptr, nb.indices, nb.period, out)
+    lap = op.laplacian("VISC-03", pos, out, dx * dx, h, neighbours=nb, targets=~wall)
+    assert np.abs(lap[~wall]).max() < 1e-9
+
+
+def test_wall_pressure_hydrostatic():
+    pos, wall, dx = channel(30)
+    h = 1.3 * dx
+    g = 9.81
+    nb = find_neighbours(pos, support_radius("cubic", h), period=(1.0, 0.0))
+    kc = kernel_constants(0, h, 2)
+    p = g * (1.0 - pos[:, 1])
+    p[wall] = 0.0
+    walls.wall_pressure(pos, p, wall, 1.0, np.array([0.0, -g]), kc, nb.indptr, nb.indices,
+                        nb.period)
+    bottom = wall & (pos[:, 1] < 0) & (pos[:, 1] > -2.0 * dx)  # layers with fluid in reach
+    exact = g * (1.0 - pos[bottom, 1])
+    assert np.abs(p[bottom] / exact - 1).max() < 0.005  # linear field: exact up to Shepard
+
+
+def test_shifting_leaves_a_lattice_alone_and_regularises_disorder():
+    pos, dx, h, nb = periodic_box(30)
+    vel = np.ones_like(pos)
+    fluid = np.ones(len(pos), dtype=bool)
+    dr = shifting.shift_vectors(pos, vel, fluid, dx * dx, h, 1e-2, 2.0, 0.1 * dx,
+                                kernel="cubic", neighbours=nb)
+    assert np.abs(dr).max() < 1e-12 * dx
+    pos, dx, h, nb = periodic_box(30, amplitude=0.6, seed=4)
+    from scipy.spatial import cKDTree
+
+    def spread(p):
+        d, _ = cKDTree(p % 1.0, boxsize=1.0).query(p % 1.0, k=2)
+        return d[:, 1].std() / dx
+
+    before = spread(pos)
+    for _ in range(10):
+        nb = find_neighbours(pos, support_radius("cubic", h), period=(1.0, 1.0))
+        pos = (pos + shifting.shift_vectors(pos, vel, fluid, dx * dx, h, 1e-2, 20.0,
+                                            0.1 * dx, kernel="cubic", neighbours=nb)) % 1.0
+    assert spread(pos) < 0.7 * before
+
+
+def taylor_green_state(n):
+    pos, _ = particles.lattice(n, 2, pad=0)
+    x, y = pos.T
+    vel = np.stack([-np.cos(2 * np.pi * x) * np.sin(2 * np.pi * y),
+                    np.sin(2 * np.pi * x) * np.cos(2 * np.pi * y)], 1)
+    return FlowState(pos, vel, np.zeros(len(pos), dtype=bool))
+
+
+def tg_config(n, **kw):
+    return SolverConfig(model="VISC-03", dx=1.0 / n, nu=0.01, period=(1.0, 1.0), **kw)
+
+
+def test_checkpoint_resume_equals_uninterrupted_run(tmp_path):
+    cfg = tg_config(16, amg_every=5)
+    full = Solver(cfg, taylor_green_state(16))
+    for _ in range(20):
+        full.step()
+    ck = tmp_path / "ck.npz"
+    first = Solver(cfg, taylor_green_state(16), checkpoint=ck, checkpoint_every=10)
+    first.run(10 * first.dt)                     # writes the checkpoint at step 10
+    del first                                    # "killed"
+    second = Solver.resume(cfg, taylor_green_state(16), ck, checkpoint_every=10)
+    assert second.state.step == 10
+    second.run(20 * second.dt)
+    a, b = full.state, second.state
+    assert b.step == 20 and a.t == pytest.approx(b.t, rel=1e-14)
+    assert np.allclose(a.pos, b.pos, rtol=0, atol=1e-12)
+    assert np.allclose(a.velocity, b.velocity, rtol=0, atol=1e-10)
+    assert a.series["kinetic_energy"][-1] == pytest.approx(b.series["kinetic_energy"][-1],
+                                                            rel=1e-10)
+
+
+def test_blow_up_is_detected_with_reason_and_step():
+    cfg = tg_config(16, dt=0.5)  # far beyond the viscous and CFL limits
+    s = Solver(cfg, taylor_green_state(16))
+    with pytest.raises(SolverDiverged) as err:
+        s.run(50.0)
+    assert err.value.step >= 1 and err.value.reason
+    s = Solver(tg_config(16), taylor_green_state(16))
+    s.state.velocity[3, 0] = np.nan
+    with pytest.raises(SolverDiverged, match="NaN"):
+        s.step()
+
+
+def test_bad_config_is_a_clear_error():
+    with pytest.raises(ValueError, match="unknown viscosity model 'VISC-7'"):
+        SolverConfig(model="VISC-7", dx=0.1, nu=0.01)
+    with pytest.raises(ValueError, match="nu must be > 0"):
+        SolverConfig(model="VISC-01", dx=0.1, nu=0.0)
+
+
+def test_probe_interpolates_a_linear_field():
+    n = 20
+    state = taylor_green_state(n)
+    state.velocity[:] = np.stack([state.pos[:, 0], 2 * state.pos[:, 1]], 1)
+    s = Solver(tg_config(n), state)
+    pts = np.array([[0.5, 0.5], [0.31, 0.72]])
+    got = s.probe(pts)
+    assert np.allclose(got, np.stack([pts[:, 0], 2 * pts[:, 1]], 1), atol=2e-3)
