@@ -4,8 +4,13 @@
 method returns the metrics of one case as a flat dict of plain values.
 """
 from .base import CaseError, case_id
+from .channel import CouetteCase, PoiseuilleCase
+from .hydrostatic import HydrostaticCase
 from .patch import PatchCase
+from .taylor_green import TaylorGreenCase
 
-KINDS = {PatchCase.kind: PatchCase}
+KINDS = {cls.kind: cls for cls in (PatchCase, TaylorGreenCase, PoiseuilleCase, CouetteCase,
+                                   HydrostaticCase)}
 
-__all__ = ["KINDS", "CaseError", "case_id", "PatchCase"]
+__all__ = ["KINDS", "CaseError", "case_id", "PatchCase", "TaylorGreenCase", "PoiseuilleCase",
+           "CouetteCase", "HydrostaticCase"]

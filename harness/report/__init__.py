@@ -18,8 +18,15 @@ def _patch(suite, records, gates, out_dir):
     return build(suite, records, gates, out_dir)
 
 
+def _flows(suite, records, gates, out_dir):
+    from .flows import build
+
+    return build(suite, records, gates, out_dir)
+
+
 #: suite kind -> builder(suite, records, gates, out_dir) -> Path of index.html
-BUILDERS = {"patch": _patch}
+BUILDERS = {"patch": _patch, "taylor_green": _flows, "poiseuille": _flows, "couette": _flows,
+            "hydrostatic": _flows}
 
 
 def build_report(suite: dict, records: list[dict], gates: list[dict], out_dir) -> Path:

@@ -1,0 +1,96 @@
+"""What the ISPH verification cases share: solver set-up, checkpoints, metrics."""
+from __future__ import annotations
+
+import os
+import time
+from pathlib import Path
+
+import numba
+import numpy as np
+
+from ..isph import FlowState, Solver, SolverConfig
+from .base import case_id, require
+
+#: where long runs keep their checkpoints (one file per case id)
+CHECKPOINT_DIR = Path(os.environ.get("HARNESS_CHECKPOINT_DIR", "results/.checkpoints"))
+
+
+def validate_common(case):
+    from ..kernels import KERNELS
+    from ..operators import ALL_MODELS
+
+    require(case.model in ALL_MODELS, "model", case.model,
+            f"unknown model; known: {', '.join(ALL_MODELS)}")
+    require(case.n >= 4, "n", case.n, "particles per unit length must be >= 4")
+    require(case.t_end > 0, "t_end", case.t_end, "must be > 0")
+    require(case.kernel in KERNELS, "kernel", case.kernel, f"one of {tuple(KERNELS)}")
+    require(case.h_factor > 0, "h_factor", case.h_factor, "must be > 0")
+    require(case.dt >= 0, "dt", case.dt, "must be >= 0 (0: from the CFL and viscous limits)")
+    require(case.shift_a >= 0, "shift_a", case.shift_a, "must be >= 0 (0: no shifting)")
+
+
+def config_for(case, *, nu, u_ref, gravity=(0.0, 0.0), period=()):
+    return SolverConfig(model=case.model, dx=1.0 / case.n, nu=nu, kernel=case.kernel,
+                        h_factor=case.h_factor, dt=case.dt or None, u_ref=u_ref,
+                        gravity=gravity, period=period, shifting=case.shift_a > 0,
+                        shift_a=case.shift_a or 1.0)
+
+
+def run_solver(case, cfg, state, *, domain=None, t_end=None, stops=(), on_stop=None,
+               series_every=1, checkpoint_every=0):
+    """Run to t_end, calling on_stop(solver) at each time in ``stops``.
+
+    Long runs checkpoint to CHECKPOINT_DIR/<case id>.npz and resume from it;
+    the checkpoint is removed once the case has finished.
+    """
+    ck = CHECKPOINT_DIR / f"{case_id(case)}.npz" if checkpoint_every else None
+    if ck is not None:
+        solver = Solver.resume(cfg, state, ck, domain=domain, checkpoint_every=checkpoint_every,
+                               series_every=series_every)
+    else:
+        solver = Solver(cfg, state, domain=domain, series_every=series_every)
+    t0 = time.perf_counter()
+    for t_stop in sorted(stops) + [t_end if t_end is not None else case.t_end]:
+        if solver.state.t < t_stop - 0.5 * solver.dt:
+            solver.run(t_stop)
+        if on_stop is not None:
+            on_stop(solver, t_stop)
+    wall = time.perf_counter() - t0
+    if ck is not None:
+        ck.unlink(missing_ok=True)
+    return solver, wall
+
+
+def solver_metrics(solver, wall) -> dict:
+    st = solver.state
+    s = st.series
+    out = {
+        "steps": int(st.step),
+        "dt_used": float(solver.dt),
+        "t_final": float(st.t),
+        "n_particles": int(len(st.pos)),
+        "n_fluid": int(solver.fluid.sum()),
+        "solver_wall_s": float(wall),
+        "time_per_step_s": float(wall / max(st.step, 1)),
+        "threads": int(numba.get_num_threads()),
+        "ppe_iterations_mean": float(np.mean(s["ppe_iterations"])) if s["ppe_iterations"] else 0.0,
+        "ppe_residual_max": float(np.max(s["ppe_residual"])) if s["ppe_residual"] else 0.0,
+        "max_div_final": float(s["max_div"][-1]) if s["max_div"] else float("nan"),
+        "density_error_max": float(np.max(s["density_error"])) if s["density_error"] else 0.0,
+    }
+    for phase, secs in solver.timers.items():
+        out[f"time_{phase}_s"] = float(secs)
+    return out
+
+
+def thin(values, most=200):
+    """At most ``most`` evenly spaced entries of a series (for records and plots)."""
+    values = list(values)
+    if len(values) <= most:
+        return [float(v) for v in values]
+    idx = np.linspace(0, len(values) - 1, most).round().astype(int)
+    return [float(values[i]) for i in idx]
+
+
+def initial_state(pos, vel, is_wall):
+    return FlowState(pos=pos, velocity=vel, is_wall=is_wall)

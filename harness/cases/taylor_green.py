@@ -1,0 +1,80 @@
+"""Taylor-Green vortex in the periodic unit box: a viscous flow with an exact solution.
+
+u = -U e^{bt} cos(2 pi x) sin(2 pi y),  v = U e^{bt} sin(2 pi x) cos(2 pi y),
+b = -8 pi^2 / Re (Re = U L / nu, U = L = 1).  Kinetic energy decays as
+e^{2bt}.  Metrics: the decay rate fitted to log KE(t) against b, and the L1
+velocity error sum|u - u_exact| / sum|u_exact| at t_end (particles compared
+with the exact field at their own positions).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import ClassVar
+
+import numpy as np
+
+from .. import particles
+from .base import require
+from .isph_common import (config_for, initial_state, run_solver, solver_metrics, thin,
+                          validate_common)
+
+
+def exact_velocity(pos, t, re, u0=1.0):
+    b = -8.0 * math.pi**2 / re
+    x, y = pos[:, 0], pos[:, 1]
+    e = u0 * math.exp(b * t)
+    return np.stack([-e * np.cos(2 * np.pi * x) * np.sin(2 * np.pi * y),
+                     e * np.sin(2 * np.pi * x) * np.cos(2 * np.pi * y)], axis=1)
+
+
+@dataclass(frozen=True)
+class TaylorGreenCase:
+    kind: ClassVar[str] = "taylor_green"
+
+    model: str
+    n: int
+    re: float = 100.0
+    t_end: float = 2.0
+    amplitude: float = 0.0     # initial disorder, in dx
+    seed: int = 1
+    kernel: str = "cubic"
+    h_factor: float = 1.3
+    dt: float = 0.0
+    shift_a: float = 20.0
+
+    def __post_init__(self):
+        validate_common(self)
+        require(self.re > 0, "re", self.re, "must be > 0")
+        require(0 <= self.amplitude <= 1, "amplitude", self.amplitude, "must lie in [0, 1]")
+
+    def label(self) -> str:
+        dis = f"-a{self.amplitude:g}" if self.amplitude else ""
+        return f"tg-{self.model}-n{self.n}{dis}"
+
+    def run(self) -> dict:
+        n, dx = self.n, 1.0 / self.n
+        pos, _ = particles.lattice(n, 2, pad=0)
+        pos = particles.perturb(pos, dx, self.amplitude, self.seed) % 1.0
+        state = initial_state(pos, exact_velocity(pos, 0.0, self.re), np.zeros(len(pos), bool))
+        cfg = config_for(self, nu=1.0 / self.re, u_ref=1.0, period=(1.0, 1.0))
+        solver, wall = run_solver(self, cfg, state)
+        st = solver.state
+        t = np.array(st.series["t"])
+        ke = np.array(st.series["kinetic_energy"])
+        b = -8.0 * math.pi**2 / self.re
+        rate = float(np.polyfit(t, np.log(ke), 1)[0] / 2.0)
+        exact = exact_velocity(st.pos, st.t, self.re)
+        l1 = float(np.abs(st.velocity - exact).sum() / np.abs(exact).sum())
+        ke_exact = 0.5 * dx * dx * (exact_velocity(pos, 0, self.re) ** 2).sum() \
+            * np.exp(2 * b * t)
+        return {
+            **solver_metrics(solver, wall),
+            "decay_rate": rate,
+            "decay_rate_exact": b,
+            "decay_rate_error": abs(rate / b - 1.0),
+            "l1_velocity_error": l1,
+            "series_t": thin(t),
+            "series_ke": thin(ke),
+            "series_ke_exact": thin(ke_exact),
+        }

@@ -1,0 +1,200 @@
+"""Reports of the ISPH verification flows: Taylor-Green, Poiseuille, Couette, hydrostatic.
+
+Tables of each model's errors and wall time against resolution, convergence
+orders, and figures (decay curves, profiles against the exact solution,
+error against resolution).  Every number comes from the records.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+import pandas as pd  # noqa: E402
+
+from .. import analysis as A  # noqa: E402
+from .common import clear_figures, figure_block, table_html, write_page  # noqa: E402
+from .figures import model_style  # noqa: E402
+
+#: per kind: (metric, label) pairs tabulated and plotted against n
+METRICS = {
+    "taylor_green": [("decay_rate_error", "decay-rate error |b_fit/b - 1|"),
+                     ("l1_velocity_error", "L1 velocity error at t_end")],
+    "poiseuille": [("err_rel_l2_t0p1", "rel. L2 error of u at t = 0.1"),
+                   ("err_rel_l2_t0p2", "rel. L2 error of u at t = 0.2"),
+                   ("err_rel_l2_steady", "rel. L2 error of u at t = 1 (steady)"),
+                   ("u_centre_error_steady", "steady centre-line velocity error")],
+    "hydrostatic": [("pressure_error_max", "max |p - p_exact| / (rho g H)"),
+                    ("pressure_error_rms", "RMS |p - p_exact| / (rho g H)"),
+                    ("spurious_velocity", "max |u| / sqrt(g H)")],
+}
+METRICS["couette"] = METRICS["poiseuille"]
+TITLES = {"taylor_green": "Taylor-Green vortex", "poiseuille": "Poiseuille flow",
+          "couette": "Couette start-up", "hydrostatic": "Hydrostatic tank"}
+#: peer numbers to print beside ours (measured with PySPH, see the ISPH issue)
+PEERS = {"taylor_green": "PySPH's ISPH scheme (shifting every step): 50^2 decay-rate "
+                         "error 0.7 %, L1 3.0 %, 11 s; 100^2 0.2 %, 0.47 %, 148 s."}
+
+
+def _variant_cols(df):
+    """Case parameters other than model and n that vary within the records."""
+    skip = {"model", "n", "case_id", "suite", "kind", "status", "error", "traceback"}
+    params = [c for c in ("amplitude", "start", "re", "t_end", "h_factor", "kernel", "shift_a",
+                          "dt") if c in df and c not in skip]
+    # a case's dt = 0 means "from the limits"; the step used is the metric dt_used
+    return [c for c in params if df[c].nunique() > 1]
+
+
+def _tables(df, kind):
+    blocks = []
+    group_cols = _variant_cols(df)
+    groups = df.groupby(group_cols) if group_cols else [((), df)]
+    for key, g in groups:
+        key = key if isinstance(key, tuple) else (key,)
+        label = ", ".join(f"{c} = {v}" for c, v in zip(group_cols, key))
+        cols = {}
+        for metric, name in METRICS[kind] + [("solver_wall_s", "solver wall time (s)"),
+                                             ("time_per_step_s", "time per step (s)")]:
+            if metric in g:
+                cols[name] = g.pivot_table(index="n", columns="model", values=metric,
+                                           aggfunc="first")
+        if not cols:
+            continue
+        table = pd.concat(cols, axis=1)
+        blocks.append({"type": "table", "title": label or "all cases",
+                       "html": table_html(table), "notes": []})
+        rows = []
+        for metric, name in METRICS[kind]:
+            if metric not in g or g["n"].nunique() < 2:
+                continue
+            for model, m in g.groupby("model"):
+                m = m.sort_values("n")
+                rows.append({"quantity": name, "model": model,
+                             "order in dx": A.fit_order(m["n"], m[metric]),
+                             "n range": f"{m['n'].min()}-{m['n'].max()}"})
+        if rows:
+            blocks.append({"type": "table", "title": f"Convergence orders ({label or 'all'})",
+                           "html": table_html(pd.DataFrame(rows), index=False,
+                                              fixed=["order in dx"]),
+                           "notes": ["Least-squares slope of log(error) against log(n)."]})
+        best = _best(g, METRICS[kind][0][0])
+        if best:
+            blocks.append({"type": "verdict", "text": best + (f" {label}." if label else "")})
+    return blocks
+
+
+def _best(g, metric):
+    if metric not in g or g.empty:
+        return ""
+    finest = g[g["n"] == g["n"].max()]
+    order = finest.sort_values(metric)
+    parts = [f"{r.model} ({getattr(r, metric):.2e})" for r in order.itertuples()]
+    return (f"At the finest resolution (n = {int(g['n'].max())}), by {metric}, best first: "
+            + " < ".join(parts) + ".")
+
+
+def _error_vs_n(df, kind, out_dir):
+    metrics = METRICS[kind]
+    fig, axes = plt.subplots(1, len(metrics), figsize=(4.2 * len(metrics) + 1.5, 3.8),
+                             squeeze=False, layout="constrained")
+    variant = _variant_cols(df)
+    for ax, (metric, name) in zip(axes[0], metrics):
+        for (model, *rest), g in df.groupby(["model"] + variant):
+            g = g.sort_values("n")
+            st = model_style(model)
+            ls = "-" if not rest or rest[0] == sorted(df[variant[0]].unique())[0] else "--"
+            lab = model + ("" if not rest else f" ({', '.join(map(str, rest))})")
+            ax.loglog(g["n"], g[metric].clip(lower=1e-16), ls, marker=st["marker"],
+                      color=st["color"], label=lab)
+        ax.set_xlabel("n (particles per unit length)")
+        ax.set_title(name, fontsize=9)
+        ax.grid(True, which="both", alpha=0.3)
+    axes[0][-1].legend(loc="center left", bbox_to_anchor=(1.02, 0.5), frameon=False)
+    fig.suptitle(f"{TITLES[kind]}: errors against resolution")
+    return [figure_block(fig, out_dir, "fig_errors", "Errors against resolution",
+                         "Each error measure against the number of particles per unit "
+                         "length, log-log, one line per model (dashed: second value of the "
+                         "varied parameter, if any).")]
+
+
+def _curves(df, kind, out_dir):
+    finest = df[df["n"] == df["n"].max()]
+    if kind == "taylor_green" and "series_t" in finest:
+        fig, ax = plt.subplots(figsize=(6.5, 4), layout="constrained")
+        shown = False
+        for r in finest.itertuples():
+            st = model_style(r.model)
+            ax.semilogy(r.series_t, r.series_ke, color=st["color"],
+                        label=f"{r.model}" + (f" (a = {r.amplitude:g})" if r.amplitude else ""),
+                        ls="-" if not r.amplitude else "--")
+            if not shown:
+                ax.semilogy(r.series_t, r.series_ke_exact, "k:", lw=2, label="exact e^{2bt}")
+                shown = True
+        ax.set_xlabel("t")
+        ax.set_ylabel("kinetic energy")
+        ax.legend(frameon=False, fontsize=8)
+        return [figure_block(fig, out_dir, "fig_decay", "Kinetic-energy decay",
+                             f"Kinetic energy against time at n = {int(df['n'].max())}, "
+                             "each model, against the exact decay e^{2bt}, b = -8 pi^2/Re.")]
+    if kind in ("poiseuille", "couette"):
+        tags = [("t0p1", "t = 0.1"), ("t0p2", "t = 0.2"), ("t1", "t = 1")]
+        fig, axes = plt.subplots(1, 4, figsize=(15, 3.8), sharey=True, layout="constrained")
+        from ..cases.channel import couette, poiseuille
+        exact = poiseuille if kind == "poiseuille" else couette
+        yy = np.linspace(0, 1, 101)
+        for ax, model in zip(axes, ["VISC-01", "VISC-02", "VISC-03", "VISC-04"]):
+            r = finest[finest["model"] == model]
+            if r.empty:
+                ax.set_visible(False)
+                continue
+            r = r.iloc[0]
+            for tag, lab in tags:
+                st = model_style(model)
+                ax.plot(r[f"profile_u_{tag}"], r[f"profile_y_{tag}"], ".", ms=3,
+                        color=st["color"])
+                t = float(lab.split("= ")[1])
+                ax.plot(exact(yy, t), yy, "k-", lw=0.8)
+            ax.set_title(f"{model}, n = {int(r['n'])}")
+            ax.set_xlabel("u")
+        axes[0].set_ylabel("y")
+        return [figure_block(fig, out_dir, "fig_profiles", "Velocity profiles",
+                             "Particle velocities u_x against y (dots) at t = 0.1, 0.2 and 1 "
+                             "with the series solution (lines), finest resolution. The series "
+                             "is evaluated by harness.cases.channel for the plot only.")]
+    if kind == "hydrostatic" and "profile_p" in finest:
+        fig, ax = plt.subplots(figsize=(6, 4), layout="constrained")
+        for i, r in enumerate(finest.itertuples()):
+            st = model_style(r.model)
+            ax.plot(r.profile_p, r.profile_y, ".", ms=3, color=st["color"], label=r.model)
+            if i == 0:
+                ax.plot(r.profile_p_exact, r.profile_y, "k-", label="rho g (mean y - y)")
+        ax.set_xlabel("p - mean(p)")
+        ax.set_ylabel("y")
+        ax.legend(frameon=False, fontsize=8)
+        return [figure_block(fig, out_dir, "fig_pressure", "Pressure against depth",
+                             "Fluid-particle pressure (mean removed) against height at t_end, "
+                             "finest resolution, with the hydrostatic line.")]
+    return []
+
+
+def build(suite: dict, records: list[dict], gates: list[dict], out_dir) -> Path:
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    clear_figures(out_dir)
+    kind = suite["kind"]
+    df = A.records_frame(records)
+    blocks = []
+    if kind in PEERS:
+        blocks.append({"type": "text", "text": "Peer to beat: " + PEERS[kind]})
+    if df.empty:
+        blocks.append({"type": "missing", "text": "No successful records."})
+        figs = []
+    else:
+        blocks += _tables(df, kind)
+        figs = _error_vs_n(df, kind, out_dir) + _curves(df, kind, out_dir)
+    sections = [{"id": "results", "title": TITLES[kind], "blocks": blocks},
+                {"id": "figures", "title": "Figures", "blocks": figs}]
+    return write_page(out_dir, suite, records, gates, sections)
