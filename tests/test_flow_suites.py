@@ -11,7 +11,8 @@ from harness.runner import Store, run_suite, suite_meta, suite_records
 from harness.suite import load_suite
 
 ROOT = Path(__file__).resolve().parent.parent
-QUICK = ["taylor_green_quick", "poiseuille_quick", "couette_quick", "hydrostatic_quick"]
+QUICK = ["taylor_green_quick", "poiseuille_quick", "couette_quick", "hydrostatic_quick",
+         "cavity_quick"]
 
 
 @pytest.mark.parametrize("name", QUICK)

@@ -4,13 +4,14 @@
 method returns the metrics of one case as a flat dict of plain values.
 """
 from .base import CaseError, case_id
+from .cavity import CavityCase
 from .channel import CouetteCase, PoiseuilleCase
 from .hydrostatic import HydrostaticCase
 from .patch import PatchCase
 from .taylor_green import TaylorGreenCase
 
 KINDS = {cls.kind: cls for cls in (PatchCase, TaylorGreenCase, PoiseuilleCase, CouetteCase,
-                                   HydrostaticCase)}
+                                   HydrostaticCase, CavityCase)}
 
 __all__ = ["KINDS", "CaseError", "case_id", "PatchCase", "TaylorGreenCase", "PoiseuilleCase",
-           "CouetteCase", "HydrostaticCase"]
+           "CouetteCase", "HydrostaticCase", "CavityCase"]

@@ -37,8 +37,10 @@ def config_for(case, *, nu, u_ref, gravity=(0.0, 0.0), period=()):
 
 
 def run_solver(case, cfg, state, *, domain=None, t_end=None, stops=(), on_stop=None,
-               series_every=1, checkpoint_every=0):
-    """Run to t_end, calling on_stop(solver) at each time in ``stops``.
+               series_every=1, checkpoint_every=0, callback=None, constraint=None):
+    """Run to t_end, calling on_stop(solver, t) at each time in ``stops``.
+
+    ``callback(solver)`` after every step may return True to stop early.
 
     Long runs checkpoint to CHECKPOINT_DIR/<case id>.npz and resume from it;
     the checkpoint is removed once the case has finished.
@@ -46,14 +48,20 @@ def run_solver(case, cfg, state, *, domain=None, t_end=None, stops=(), on_stop=N
     ck = CHECKPOINT_DIR / f"{case_id(case)}.npz" if checkpoint_every else None
     if ck is not None:
         solver = Solver.resume(cfg, state, ck, domain=domain, checkpoint_every=checkpoint_every,
-                               series_every=series_every)
+                               series_every=series_every, constraint=constraint)
     else:
-        solver = Solver(cfg, state, domain=domain, series_every=series_every)
+        solver = Solver(cfg, state, domain=domain, series_every=series_every,
+                        constraint=constraint)
     t0 = time.perf_counter()
+    stopped = False
     for t_stop in sorted(stops) + [t_end if t_end is not None else case.t_end]:
+        if stopped:
+            break
         if solver.state.t < t_stop - 0.5 * solver.dt:
-            solver.run(t_stop)
-        if on_stop is not None:
+            solver.run(t_stop, callback=callback)
+            # the callback ended the run before t_stop
+            stopped = solver.state.step < int(round(t_stop / solver.dt))
+        if on_stop is not None and not stopped:
             on_stop(solver, t_stop)
     wall = time.perf_counter() - t0
     if ck is not None:

@@ -39,7 +39,7 @@ from .config import SolverConfig
 from .state import FlowState
 
 SERIES = ("t", "kinetic_energy", "max_div", "density_error", "ppe_iterations",
-          "ppe_residual", "max_speed")
+          "ppe_residual", "max_speed", "reflections")
 
 
 class SolverDiverged(RuntimeError):
@@ -61,7 +61,7 @@ class Solver:
 
     def __init__(self, config: SolverConfig, state: FlowState, *, domain=None,
                  checkpoint: str | Path | None = None, checkpoint_every: int = 0,
-                 series_every: int = 1):
+                 series_every: int = 1, constraint=None):
         self.cfg = config
         self.state = state
         d = state.pos.shape[1]
@@ -79,6 +79,11 @@ class Solver:
             self.per[:] = config.period
         self.periodic = self.per.any()
         self.domain = domain
+        #: optional kinematic no-penetration safeguard: constraint(pos, vel, fluid)
+        #: modifies positions/velocities in place and returns how many it moved
+        self.constraint = constraint
+        self.reflections = int(state.series.get("reflections", [0])[-1]) \
+            if state.series.get("reflections") else 0
         self.dt = config.time_step()
         self.checkpoint = Path(checkpoint) if checkpoint else None
         self.checkpoint_every = int(checkpoint_every)
@@ -200,6 +205,8 @@ class Solver:
             r_new = self._wrap(r_new + dr)
             tm["shifting"] += time.perf_counter() - t0
 
+        if self.constraint is not None:
+            self.reflections += int(self.constraint(r_new, u_new, fluid))
         st.pos, st.velocity, st.pressure = r_new, u_new, pressure
         self._nb = nb_n
         st.step += 1
@@ -222,6 +229,7 @@ class Solver:
         s["ppe_iterations"].append(int(self.pressure_solver.last_iterations))
         s["ppe_residual"].append(float(self.pressure_solver.last_residual))
         s["max_speed"].append(float(np.sqrt((st.velocity[fluid] ** 2).sum(1).max())))
+        s["reflections"].append(self.reflections)
 
     def _check(self):
         st, fluid = self.state, self.fluid
@@ -243,7 +251,11 @@ class Solver:
 
     # ------------------------------------------------------------ running
     def run(self, t_end: float, *, callback=None):
-        """Advance to t_end (to within half a step); checkpoints as configured."""
+        """Advance to t_end (to within half a step); checkpoints as configured.
+
+        ``callback(solver)`` is called after every step; if it returns True the
+        run stops there.  Returns the state.
+        """
         n_steps = int(round(t_end / self.dt))
         while self.state.step < n_steps:
             self.step()
@@ -252,8 +264,8 @@ class Solver:
                 t0 = time.perf_counter()
                 self.state.save(self.checkpoint)
                 self.timers["checkpoint"] += time.perf_counter() - t0
-            if callback is not None:
-                callback(self)
+            if callback is not None and callback(self):
+                break
         return self.state
 
     @classmethod

@@ -24,9 +24,15 @@ def _flows(suite, records, gates, out_dir):
     return build(suite, records, gates, out_dir)
 
 
+def _openfoam(suite, records, gates, out_dir):
+    from .openfoam import build
+
+    return build(suite, records, gates, out_dir)
+
+
 #: suite kind -> builder(suite, records, gates, out_dir) -> Path of index.html
 BUILDERS = {"patch": _patch, "taylor_green": _flows, "poiseuille": _flows, "couette": _flows,
-            "hydrostatic": _flows}
+            "hydrostatic": _flows, "cavity": _flows, "openfoam": _openfoam}
 
 
 def build_report(suite: dict, records: list[dict], gates: list[dict], out_dir) -> Path:

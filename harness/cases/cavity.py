@@ -1,0 +1,178 @@
+"""Lid-driven cavity, with or without a cylinder (Section 5 of Zheng, Ma & Shao 2018).
+
+Unit square, lid (y = 1) moving at U0 = 1, nu = U0 L / Re; walls are
+``LAYERS`` rows of fixed particles around the box (the lid rows, corners
+included, move with the lid).  With ``cylinder = true`` a cylinder of
+diameter 0.5 at (0.5, 0.5) is filled with fixed wall particles (no-slip).
+
+Run to ``t_end`` or, with ``stop_at_steady``, until the relative change of
+the kinetic energy per unit time, |dKE/dt| / KE over the last unit of time,
+falls below ``steady_tol``; the time it was reached is recorded either way.
+
+Sampling (Shepard interpolation of the fluid velocity): u along x = 0.5 and
+v along y = 0.5, dense (201 points) and at Ghia et al.'s points; the
+velocity magnitude on a 51 x 51 grid; u_min along x = 0.5 and its location.
+The comparison with Ghia uses the interior points (the wall values y = 0, 1
+are boundary conditions, not results) and skips the flagged misprints.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import ClassVar
+
+import numpy as np
+
+from .. import particles
+from ..reference import ghia_profile
+from .base import require
+from .isph_common import config_for, initial_state, run_solver, solver_metrics, thin, \
+    validate_common
+
+LAYERS = 4
+CYLINDER = (0.5, 0.5, 0.25)
+GHIA_RE = (100, 400, 1000, 3200, 5000, 7500, 10000)
+
+
+def cavity_layout(n, cylinder=False):
+    """Fluid lattice in the unit square, wall layers around it, lid rows on top."""
+    pos, inside = particles.lattice(n, 2, pad=LAYERS)
+    wall = ~inside
+    if cylinder:
+        cx, cy, rad = CYLINDER
+        r = np.hypot(pos[:, 0] - cx, pos[:, 1] - cy)
+        solid = r < rad
+        # keep only the solid particles within reach of the fluid
+        keep = ~solid | (r > rad - (LAYERS + 0.5) / n)
+        pos, wall, solid = pos[keep], (wall | solid)[keep], solid[keep]
+    vel = np.zeros_like(pos)
+    vel[pos[:, 1] > 1.0, 0] = 1.0
+    return pos, vel, wall
+
+
+def reflect_into(cylinder):
+    """Kinematic safeguard: a fluid particle that crossed a wall line is mirrored back.
+
+    The pressure of the Adami walls stops most particles; near the lid
+    corners, where the velocity is discontinuous, one occasionally crosses
+    the side wall at coarse resolution.  It is mirrored across the wall line
+    and its outward normal velocity set to zero.  The count is recorded
+    (``wall_reflections``) so a run that leans on it shows.
+    """
+    def constrain(pos, vel, fluid):
+        moved = 0
+        for a in range(2):
+            for side, sign in ((0.0, -1.0), (1.0, 1.0)):
+                bad = fluid & (sign * (pos[:, a] - side) > 0)
+                if bad.any():
+                    pos[bad, a] = 2 * side - pos[bad, a]
+                    vel[bad, a] = np.where(sign * vel[bad, a] > 0, 0.0, vel[bad, a])
+                    moved += int(bad.sum())
+        if cylinder:
+            cx, cy, rad = CYLINDER
+            d = pos - np.array([cx, cy])
+            r = np.hypot(d[:, 0], d[:, 1])
+            bad = fluid & (r < rad)
+            if bad.any():
+                nrm = d[bad] / np.maximum(r[bad], 1e-12)[:, None]
+                pos[bad] = np.array([cx, cy]) + nrm * (2 * rad - r[bad])[:, None]
+                vn = (vel[bad] * nrm).sum(1)
+                vel[bad] -= np.minimum(vn, 0.0)[:, None] * nrm
+                moved += int(bad.sum())
+        return moved
+    return constrain
+
+
+@dataclass(frozen=True)
+class CavityCase:
+    kind: ClassVar[str] = "cavity"
+
+    model: str
+    n: int                    # particles per side (dx = 1/n)
+    re: float = 1000.0
+    t_end: float = 40.0
+    cylinder: bool = False
+    kernel: str = "cubic"
+    h_factor: float = 1.3
+    dt: float = 0.0
+    shift_a: float = 20.0
+    stop_at_steady: bool = False
+    steady_tol: float = 1e-5
+    checkpoint_every: int = 1000
+
+    def __post_init__(self):
+        validate_common(self)
+        require(self.re > 0, "re", self.re, "must be > 0")
+        require(self.steady_tol > 0, "steady_tol", self.steady_tol, "must be > 0")
+        require(self.checkpoint_every >= 0, "checkpoint_every", self.checkpoint_every,
+                "must be >= 0 (0: no checkpoints)")
+
+    def label(self) -> str:
+        geo = "cylinder" if self.cylinder else "cavity"
+        return f"{geo}-re{self.re:g}-{self.model}-n{self.n}"
+
+    def run(self) -> dict:
+        pos, vel, wall = cavity_layout(self.n, self.cylinder)
+        cfg = config_for(self, nu=1.0 / self.re, u_ref=1.0)
+        every = self.checkpoint_every - self.checkpoint_every % cfg.amg_every
+        steady = {"t": None}
+
+        def watch(solver):
+            s = solver.state.series
+            t, ke = s["t"], s["kinetic_energy"]
+            if solver.state.t < 2.0 or len(t) < 3 or steady["t"] is not None:
+                return steady["t"] is not None and self.stop_at_steady
+            back = int(np.searchsorted(t, t[-1] - 1.0))
+            rate = abs(ke[-1] - ke[back]) / max(t[-1] - t[back], 1e-12) / max(ke[-1], 1e-300)
+            if rate < self.steady_tol:
+                steady["t"] = float(solver.state.t)
+            return steady["t"] is not None and self.stop_at_steady
+
+        state = initial_state(pos, vel, wall)
+        solver, wall_s = run_solver(self, cfg, state, domain=(np.zeros(2), np.ones(2)),
+                                    series_every=10, checkpoint_every=every, callback=watch,
+                                    constraint=reflect_into(self.cylinder))
+        return {**solver_metrics(solver, wall_s), **self._sample(solver),
+                "wall_reflections": int(solver.reflections),
+                "steady_time": steady["t"], "steady_criterion":
+                f"|dKE/dt|/KE over the last unit of time < {self.steady_tol:g}",
+                "series_t": thin(solver.state.series["t"]),
+                "series_ke": thin(solver.state.series["kinetic_energy"])}
+
+    def _sample(self, solver) -> dict:
+        ys = np.linspace(0.0, 1.0, 201)
+        line_u = solver.probe(np.stack([np.full_like(ys, 0.5), ys], 1))[:, 0]
+        line_v = solver.probe(np.stack([ys, np.full_like(ys, 0.5)], 1))[:, 1]
+        out = {"line_y": ys.tolist(), "line_u": _nan_to_none(line_u),
+               "line_x": ys.tolist(), "line_v": _nan_to_none(line_v)}
+        ok = np.isfinite(line_u)
+        k = int(np.nanargmin(np.where(ok, line_u, np.nan)))
+        out["u_min"] = float(line_u[k])
+        out["u_min_y"] = float(ys[k])
+        out["v_max"] = float(np.nanmax(line_v))
+        out["v_min"] = float(np.nanmin(line_v))
+        g = np.linspace(0.0, 1.0, 51)
+        gx, gy = np.meshgrid(g, g, indexing="xy")
+        mag = np.linalg.norm(solver.probe(np.stack([gx.ravel(), gy.ravel()], 1)), axis=1)
+        out["grid"] = g.tolist()
+        out["speed_grid"] = _nan_to_none(mag.reshape(gx.shape))
+        if int(self.re) in GHIA_RE and not self.cylinder:
+            for comp, line, coord in (("u", line_u, ys), ("v", line_v, ys)):
+                ref = ghia_profile(comp, int(self.re))
+                ref = ref[(ref["coord"] > 0) & (ref["coord"] < 1)]
+                ours = np.interp(ref["coord"], coord[np.isfinite(line)], line[np.isfinite(line)])
+                dev = ours - ref["value"].to_numpy()
+                out[f"ghia_{comp}_rms"] = float(np.sqrt(np.mean(dev**2)))
+                out[f"ghia_{comp}_max"] = float(np.abs(dev).max())
+                out[f"ghia_{comp}_points"] = int(len(ref))
+            ref_u = ghia_profile("u", int(self.re))
+            out["ghia_u_min"] = float(ref_u["value"].min())
+            out["err_u_min"] = abs(out["u_min"] - out["ghia_u_min"])
+        return out
+
+
+def _nan_to_none(a):
+    """Nested lists of floats (6 decimals) with None where the value is not finite."""
+    a = np.asarray(a, dtype=float)
+    if a.ndim > 1:
+        return [_nan_to_none(row) for row in a]
+    return [round(float(v), 6) if np.isfinite(v) else None for v in a]
