@@ -183,6 +183,37 @@ def _visc02_printed(pos, vals, vol, h, kid, eta2, indptr, indices, rows, per, ou
                 out[i, c] += vol[j] * fac * (vals[i, c] - vals[j, c])
 
 
+@njit(cache=True, fastmath=True, inline="always")
+def _moment_sums(pos, vals, vol, kc, eta2, indptr, indices, per, i, m, b, s, rhs, x):
+    """The sums of particle i shared by VISC-03 and the corrected gradient.
+
+    m = sum_j w_ij x x^T (Eq. 19's matrix is -m), b = sum_j w_ij x,
+    s = sum_j w_ij u_ij, rhs = sum_j w_ij (u_j - u_i) x  (x = r_j - r_i).
+    """
+    d = pos.shape[1]
+    k = vals.shape[1]
+    m[:] = 0.0
+    b[:] = 0.0
+    s[:] = 0.0
+    rhs[:] = 0.0
+    for p in range(indptr[i], indptr[i + 1]):
+        j = indices[p]
+        r2 = 0.0
+        for a in range(d):
+            x[a] = _sep(pos, i, j, a, per)
+            r2 += x[a] * x[a]
+        w = pair_weight(kc, r2, vol[j], eta2)
+        for a in range(d):
+            b[a] += w * x[a]
+            for bb in range(d):
+                m[a, bb] += w * x[a] * x[bb]
+        for c in range(k):
+            du = vals[j, c] - vals[i, c]
+            s[c] -= w * du
+            for a in range(d):
+                rhs[a, c] += w * du * x[a]
+
+
 @njit(parallel=True, cache=True, fastmath=True)
 def _visc03(pos, vals, vol, h, kid, eta2, indptr, indices, rows, per, out):
     d = pos.shape[1]
@@ -198,26 +229,7 @@ def _visc03(pos, vals, vol, h, kid, eta2, indptr, indices, rows, per, out):
         minv = np.empty((d, d))
         for t in range(ch * CHUNK, min((ch + 1) * CHUNK, rows.size)):
             i = rows[t]
-            m[:] = 0.0
-            b[:] = 0.0
-            s[:] = 0.0
-            rhs[:] = 0.0
-            for p in range(indptr[i], indptr[i + 1]):
-                j = indices[p]
-                r2 = 0.0
-                for a in range(d):
-                    x[a] = _sep(pos, i, j, a, per)
-                    r2 += x[a] * x[a]
-                w = pair_weight(kc, r2, vol[j], eta2)
-                for a in range(d):
-                    b[a] += w * x[a]
-                    for bb in range(d):
-                        m[a, bb] += w * x[a] * x[bb]
-                for c in range(k):
-                    du = vals[j, c] - vals[i, c]
-                    s[c] -= w * du
-                    for a in range(d):
-                        rhs[a, c] += w * du * x[a]
+            _moment_sums(pos, vals, vol, kc, eta2, indptr, indices, per, i, m, b, s, rhs, x)
             tr = 0.0
             for a in range(d):
                 tr += m[a, a]
@@ -415,25 +427,14 @@ def _gradient_corrected(pos, vals, vol, h, kid, eta2, indptr, indices, rows, per
     k = vals.shape[1]
     for ch in prange((rows.size + CHUNK - 1) // CHUNK):
         m = np.empty((d, d))
+        b = np.empty(d)
+        s = np.empty(k)
         rhs = np.empty((d, k))
         x = np.empty(d)
         minv = np.empty((d, d))
         for t in range(ch * CHUNK, min((ch + 1) * CHUNK, rows.size)):
             i = rows[t]
-            m[:] = 0.0
-            rhs[:] = 0.0
-            for p in range(indptr[i], indptr[i + 1]):
-                j = indices[p]
-                r2 = 0.0
-                for a in range(d):
-                    x[a] = _sep(pos, i, j, a, per)
-                    r2 += x[a] * x[a]
-                w = pair_weight(kc, r2, vol[j], eta2)
-                for a in range(d):
-                    for bb in range(d):
-                        m[a, bb] += w * x[a] * x[bb]
-                    for c in range(k):
-                        rhs[a, c] += w * (vals[j, c] - vals[i, c]) * x[a]
+            _moment_sums(pos, vals, vol, kc, eta2, indptr, indices, per, i, m, b, s, rhs, x)
             _inverse_sym(m, d, minv)
             for c in range(k):
                 for a in range(d):
