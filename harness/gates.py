@@ -8,6 +8,8 @@ Each gate type takes a ``metric`` (a record column) and a ``where`` filter
 * ``less_than``: rows selected by ``a`` have metric < ``factor`` x the row
   of ``b`` with the same ``match`` keys (default: n), for every pair.
 * ``max_value``: every selected row has metric <= ``max``.
+* ``best_max``: the smallest metric among the selected rows (the best model,
+  say) is <= ``max``; the detail names that row's model.
 * ``rel_diff_max``: |a - b| / |b| <= ``max`` for every matched pair.
 * ``decreasing``: within each ``by`` group the metric strictly decreases
   with n.
@@ -32,6 +34,7 @@ GATE_TYPES = {
     "less_than": ({"metric": str, "a": dict, "b": dict},
                   {"where": dict, "match": list, "factor": float}),
     "max_value": ({"metric": str, "max": float}, {"where": dict}),
+    "best_max": ({"metric": str, "max": float}, {"where": dict}),
     "rel_diff_max": ({"metric": str, "a": dict, "b": dict, "max": float},
                      {"where": dict, "match": list}),
     "decreasing": ({"metric": str}, {"where": dict, "by": list}),
@@ -103,6 +106,12 @@ def evaluate(gate, df: pd.DataFrame) -> dict:
         worst = float(df[metric].max())
         return {**result, "passed": bool(worst <= p["max"]),
                 "detail": f"max {metric} = {worst:.3e} (limit {p['max']:.3e}, {len(df)} rows)"}
+    if gate.type == "best_max":
+        best = df.loc[df[metric].idxmin()]
+        who = f" ({best['model']})" if "model" in best else ""
+        return {**result, "passed": bool(best[metric] <= p["max"]),
+                "detail": f"best {metric} = {best[metric]:.3e}{who} "
+                          f"(limit {p['max']:.3e}, {len(df)} rows)"}
     merged, m, match = _pairs(df, gate)
     if merged.empty:
         return {**result, "passed": False, "detail": "no matched pairs of a and b"}

@@ -186,3 +186,15 @@ def test_records_are_plain_json(tmp_path):
     for key in ("case_id", "model", "n", "err_eq21", "time_operator_s", "provenance",
                 "profile_y", "status", "wall_time_s"):
         assert key in rec
+
+
+def test_best_max_gate_takes_the_best_row(tmp_path):
+    text = TINY.replace('type = "less_than"', 'type = "best_max"').replace(
+        'a = { model = "VISC-03" }\nb = { model = "VISC-01" }', "max = 0.5")
+    s = load_suite(write(tmp_path, text))
+    rows = [{"model": m, "n": 10, "dim": 2, "layout": "disordered", "err_eq21": e,
+             "status": "ok"} for m, e in (("VISC-01", 2.0), ("VISC-03", 0.1))]
+    res = evaluate_all(s.gates, records_frame(rows))
+    assert res[0]["passed"] and "VISC-03" in res[0]["detail"]
+    rows[1]["err_eq21"] = 0.9
+    assert not evaluate_all(s.gates, records_frame(rows))[0]["passed"]
