@@ -1,4 +1,4 @@
-"""Command line: ``harness run | report | gate | list``.
+"""Command line: ``harness run | report | gate | list | compare``.
 
 User mistakes (a malformed suite, an unknown model, a missing file) print one
 line ``harness: error: ...`` and exit with status 2, without a traceback.
@@ -11,6 +11,7 @@ import sys
 from pathlib import Path
 
 from . import __version__
+from .openfoam.cli import add_parser as _add_reference_parser, run as _run_reference
 
 EXIT_FAIL = 1
 EXIT_USAGE = 2
@@ -23,6 +24,14 @@ class UserError(Exception):
 def _add_store(p):
     p.add_argument("--store", default="results", metavar="DIR",
                    help="result store directory (default: results/)")
+
+
+def _add_dask(p):
+    p.add_argument("--dask", metavar="ADDRESS", default=None,
+                   help="run the cases on Dask: LOCAL:N starts a LocalCluster of N worker "
+                        "processes, tcp://host:8786 connects to a running scheduler "
+                        "(needs pip install -e '.[dask]'); records are written as they "
+                        "arrive, a rerun resumes")
 
 
 def _add_reports(p):
@@ -46,13 +55,24 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("-j", "--jobs", type=int, default=1,
                    help="parallel worker processes (default 1; timings are only "
                         "comparable with -j 1)")
+    _add_dask(p)
     p.add_argument("--force", action="store_true", help="rerun cases already finished")
     p.add_argument("--no-report", action="store_true", help="skip the report")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
-    p = sub.add_parser("report", help="rebuild a suite's report from the store alone",
-                       description="Rebuild reports/<suite>/index.html from stored records.")
-    p.add_argument("suite")
+    p = sub.add_parser("report", help="rebuild a suite's report, or the index of all, from "
+                                      "the store alone",
+                       description="With SUITE: rebuild reports/<suite>/index.html from stored "
+                                   "records. Without SUITE (or with --all): rebuild the page "
+                                   "of every suite in the store and reports/index.html over "
+                                   "them (gates of every suite, figures, provenance).")
+    p.add_argument("suite", nargs="?")
+    p.add_argument("--all", action="store_true",
+                   help="every suite in the store and reports/index.html (the default "
+                        "without SUITE)")
+    p.add_argument("--suites", default="suites", metavar="DIR",
+                   help="where to find the suite file of each store folder, by its name "
+                        "(default: suites/)")
     _add_store(p)
     _add_reports(p)
 
@@ -65,6 +85,21 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-run", action="store_true",
                    help="only evaluate what is in the store")
     p.add_argument("-j", "--jobs", type=int, default=1)
+    _add_dask(p)
+
+    p = sub.add_parser("compare", help="two result stores side by side: changed errors "
+                                       "and times",
+                       description="Match the records of STORE_A and STORE_B by case_id "
+                                   "(every suite present in both, or --suite) and list the "
+                                   "cases whose error metrics (err_*) or times (time_*, "
+                                   "wall_time_s) changed by more than the relative "
+                                   "threshold. Always exits 0 when both stores can be read.")
+    p.add_argument("store_a", metavar="STORE_A", help="result store, e.g. results/")
+    p.add_argument("store_b", metavar="STORE_B", help="the other result store")
+    p.add_argument("--suite", metavar="NAME", default=None,
+                   help="compare only this suite (a folder of both stores)")
+    p.add_argument("--threshold", type=float, default=0.1,
+                   help="relative change |B - A| / |A| to list (default 0.1 = 10%%)")
 
     p = sub.add_parser("list", help="list models, kernels, case kinds and suites",
                        description="Without SUITE: the registered models, kernels, case "
@@ -72,6 +107,7 @@ def build_parser() -> argparse.ArgumentParser:
                                    "its cases and whether each is in the store.")
     p.add_argument("suite", nargs="?")
     _add_store(p)
+    _add_reference_parser(sub)
     return parser
 
 
@@ -99,6 +135,29 @@ def _report(suite, store, reports_dir):
     return build_report(suite_meta(suite), records, gates, out)
 
 
+def _run(suite, store, **kwargs):
+    """run_suite with executor errors (bad --dask address, dask missing) as UserError."""
+    from .runner import ExecutorError, run_suite
+
+    try:
+        return run_suite(suite, store, **kwargs)
+    except ExecutorError as exc:
+        raise UserError(str(exc)) from None
+
+
+def _check_dask(args):
+    from .runner import ExecutorError, parse_dask_address
+
+    if args.dask is None:
+        return
+    if args.jobs > 1:
+        raise UserError(f"--dask {args.dask} with --jobs {args.jobs}: use one or the other")
+    try:
+        parse_dask_address(args.dask)
+    except ExecutorError as exc:
+        raise UserError(str(exc)) from None
+
+
 def _print_gates(results) -> bool:
     width = max([len(r["name"]) for r in results] + [4])
     for r in results:
@@ -108,15 +167,16 @@ def _print_gates(results) -> bool:
 
 
 def cmd_run(args) -> int:
-    from .runner import Store, run_suite
+    from .runner import Store
 
     if args.jobs < 1:
         raise UserError(f"--jobs = {args.jobs}: must be >= 1")
+    _check_dask(args)
     suite = _load(args.suite)
     store = Store(args.store)
     try:
-        summary = run_suite(suite, store, jobs=args.jobs, force=args.force,
-                            progress=not args.no_progress)
+        summary = _run(suite, store, jobs=args.jobs, force=args.force,
+                       progress=not args.no_progress, dask=args.dask)
     except KeyboardInterrupt:
         done = len(store.records(suite.name, ids=suite.ids()))
         print(f"harness: interrupted; {done} finished records kept in "
@@ -135,23 +195,46 @@ def cmd_run(args) -> int:
 def cmd_report(args) -> int:
     from .runner import Store
 
+    if args.suite and args.all:
+        raise UserError(f"report {args.suite} --all: give SUITE or --all, not both")
+    if not args.suite:
+        return _report_all(args)
     suite = _load(args.suite)
     html = _report(suite, Store(args.store), args.reports)
     print(f"report: {html}")
     return 0
 
 
+def _report_all(args) -> int:
+    from .report.index import build_index
+
+    if not Path(args.store).is_dir():
+        raise UserError(f"--store {args.store}: no such result store directory; run "
+                        "'harness run SUITE' first")
+    result = build_index(args.store, args.reports, args.suites)
+    for e in result.suites:
+        where = e.page and str(Path(args.reports) / e.page)
+        print(f"{e.result:8s} {e.name}: {e.n_records} records"
+              + (f", page {where}" if where else "")
+              + (f" ({e.problem})" if e.problem else ""))
+    print(f"index: {result.path}")
+    return EXIT_FAIL if result.problems else 0
+
+
 def cmd_gate(args) -> int:
     from .analysis import records_frame
     from .gates import evaluate_all
-    from .runner import Store, run_suite, suite_records
+    from .runner import Store, suite_records
 
+    if args.jobs < 1:
+        raise UserError(f"--jobs = {args.jobs}: must be >= 1")
+    _check_dask(args)
     suite = _load(args.suite)
     if not suite.gates:
         raise UserError(f"{suite.path}: the suite defines no gates")
     store = Store(args.store)
     if not args.no_run:
-        run_suite(suite, store, jobs=args.jobs, progress=False)
+        _run(suite, store, jobs=args.jobs, progress=False, dask=args.dask)
     records = suite_records(suite, store)
     results = evaluate_all(suite.gates, records_frame(records))
     ok = _print_gates(results)
@@ -187,7 +270,21 @@ def cmd_list(args) -> int:
     return 0
 
 
-COMMANDS = {"run": cmd_run, "report": cmd_report, "gate": cmd_gate, "list": cmd_list}
+def cmd_compare(args) -> int:
+    from .compare import CompareError, compare_stores, format_comparison
+
+    try:
+        result = compare_stores(args.store_a, args.store_b, suite=args.suite,
+                                threshold=args.threshold)
+    except CompareError as exc:
+        raise UserError(str(exc)) from None
+    print(format_comparison(result))
+    return 0
+
+
+COMMANDS = {"run": cmd_run, "report": cmd_report, "gate": cmd_gate, "list": cmd_list,
+            "compare": cmd_compare,
+            "reference": _run_reference}
 
 
 def main(argv=None) -> int:

@@ -4,15 +4,19 @@ The Store keeps one JSON record per finished case at
 ``<root>/<suite>/<case-id>.json``, written to a temporary file and renamed,
 so a record is either complete or absent.  A run skips cases whose record
 says ``status = "ok"`` (unless ``force``); failed cases are retried.  Cases
-run serially or on a local process pool (``jobs > 1``); each record is
-written the moment its case finishes, so a killed run loses only the cases
-in flight.
+run serially, on a local process pool (``jobs > 1``) or on a Dask cluster
+(``dask="LOCAL:N"`` starts a ``distributed.LocalCluster`` of N worker
+processes; ``dask="tcp://host:8786"`` connects to a running scheduler).  Each
+record is written by this process the moment its case finishes, so a killed
+run -- or a lost worker -- loses only the cases in flight; a rerun resumes.
 """
 from __future__ import annotations
 
 import json
 import multiprocessing
 import os
+import shutil
+import re
 import tempfile
 import time
 import traceback
@@ -71,6 +75,8 @@ class Store:
         wanted = None if ids is None else set(ids)
         out = []
         for p in sorted(d.glob("*.json")):
+            if p.name.startswith(".tmp-"):  # a write cut short by a kill
+                continue
             if wanted is not None and p.stem not in wanted:
                 continue
             try:
@@ -80,10 +86,18 @@ class Store:
         return out
 
 
-def execute(case, suite_name: str) -> dict:
-    """Run one case; always return a record (status ok or failed)."""
+def execute(case, suite_name: str, workdir: str | None = None) -> dict:
+    """Run one case; always return a record (status ok or failed).
+
+    ``workdir``: where a long case keeps its checkpoint (the store's
+    ``<suite>/.checkpoints``), so a killed run resumes from its own store and
+    never from another's.
+    """
     record = {**case_fields(case), "case_id": case_id(case), "suite": suite_name}
     t0 = time.perf_counter()
+    old = os.environ.get("HARNESS_CHECKPOINT_DIR")
+    if workdir is not None:
+        os.environ["HARNESS_CHECKPOINT_DIR"] = str(workdir)
     try:
         record.update(case.run())
         record["status"] = "ok"
@@ -91,6 +105,12 @@ def execute(case, suite_name: str) -> dict:
         record["status"] = "failed"
         record["error"] = f"{type(exc).__name__}: {exc}"
         record["traceback"] = traceback.format_exc(limit=8)[-4000:]
+    finally:
+        if workdir is not None:
+            if old is None:
+                os.environ.pop("HARNESS_CHECKPOINT_DIR", None)
+            else:
+                os.environ["HARNESS_CHECKPOINT_DIR"] = old
     record["wall_time_s"] = time.perf_counter() - t0
     record["provenance"] = provenance()
     return record
@@ -102,6 +122,118 @@ def _init_worker(threads: int) -> None:
     numba.set_num_threads(max(1, threads))
 
 
+class ExecutorError(RuntimeError):
+    """The executor cannot start (bad Dask address, dask missing, no scheduler); one line."""
+
+
+DASK_HINT = "dask is not installed: pip install -e '.[dask]'"
+DASK_CONNECT_TIMEOUT = "10s"  # how long to try reaching a remote scheduler
+_LOCAL = re.compile(r"^LOCAL(?::(\d+))?$", re.IGNORECASE)
+_REMOTE = re.compile(r"^(?:[a-z][a-z0-9+.-]*://\S+|[^\s/:]+:\d+)$", re.IGNORECASE)
+
+
+def parse_dask_address(address: str) -> tuple[str, int | str]:
+    """``"LOCAL:N"`` -> ("local", N); ``"tcp://host:port"`` / ``"host:port"`` -> ("remote", address).
+
+    ``"LOCAL"`` alone means one worker per core.  ExecutorError otherwise.
+    """
+    text = str(address).strip()
+    m = _LOCAL.match(text)
+    if m:
+        n = int(m.group(1)) if m.group(1) else (os.cpu_count() or 1)
+        if n < 1:
+            raise ExecutorError(f"--dask = {address!r}: LOCAL:N needs N >= 1 workers")
+        return "local", n
+    if text.upper().startswith("LOCAL:"):
+        raise ExecutorError(f"--dask = {address!r}: expected LOCAL:N with an integer N >= 1")
+    if not _REMOTE.match(text):
+        raise ExecutorError(f"--dask = {address!r}: expected LOCAL:N or a scheduler "
+                            "address such as tcp://host:8786")
+    return "remote", text
+
+
+def _execute_on_worker(case, suite_name: str, threads: int | None, workdir=None) -> dict:
+    """The Dask task: :func:`execute` with numba's thread count set in the task's thread.
+
+    ``numba.set_num_threads`` is per thread, so it is set here, in the worker
+    thread that runs the case.  The case and this function travel by reference
+    (importable module names), so each worker process imports the harness
+    once, loads the ``cache=True`` numba loops from the on-disk cache (or
+    compiles them) on its first case, and reuses them for every later case.
+    """
+    if threads:
+        import numba
+
+        numba.set_num_threads(max(1, min(int(threads), numba.config.NUMBA_NUM_THREADS)))
+    return execute(case, suite_name, workdir)
+
+
+def _lost_record(case, suite_name: str, exc: BaseException) -> dict:
+    """A failed record for a case whose task was lost (worker died, cancelled)."""
+    return {**case_fields(case), "case_id": case_id(case), "suite": suite_name,
+            "status": "failed", "error": f"{type(exc).__name__}: {exc}"[:2000],
+            "wall_time_s": float("nan"), "provenance": provenance()}
+
+
+def _dask_client(address: str):
+    """(client, cluster or None) for ``address``; ExecutorError on any failure to start."""
+    try:
+        from dask.distributed import Client, LocalCluster
+    except ImportError:
+        raise ExecutorError(DASK_HINT) from None
+    how, where = parse_dask_address(address)
+    if how == "local":
+        import logging
+        import warnings
+
+        # one case at a time per worker process; numba uses the cores it is given
+        try:
+            with warnings.catch_warnings():  # "port 8787 in use": another cluster's; harmless
+                warnings.filterwarnings("ignore", message=r"Port \d+ is already in use")
+                cluster = LocalCluster(n_workers=where, threads_per_worker=1, processes=True,
+                                       dashboard_address=None, silence_logs=logging.ERROR)
+        except Exception as exc:  # pragma: no cover - depends on the machine
+            raise ExecutorError(f"--dask = {address!r}: cannot start a LocalCluster: "
+                                f"{type(exc).__name__}: {exc}") from None
+        return Client(cluster), cluster
+    try:
+        return Client(where, timeout=DASK_CONNECT_TIMEOUT), None
+    except Exception as exc:
+        msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise ExecutorError(f"--dask = {address!r}: cannot connect to the scheduler: "
+                            f"{msg}") from None
+
+
+def _run_dask(todo, suite_name: str, address: str, done, workdir=None) -> None:
+    from dask.distributed import as_completed as dask_as_completed
+
+    how, where = parse_dask_address(address)
+    # numba threads per case: the cores shared among the local workers; on a
+    # remote cluster the workers' own setting (NUMBA_NUM_THREADS) is kept
+    threads = max(1, (os.cpu_count() or 1) // where) if how == "local" else None
+    client, cluster = _dask_client(address)
+    futures = {}
+    try:
+        for case in todo:
+            fut = client.submit(_execute_on_worker, case, suite_name, threads, workdir,
+                                key=f"{suite_name}-{case_id(case)}", pure=False)
+            futures[fut] = case
+        for fut in dask_as_completed(list(futures)):
+            try:
+                record = fut.result()
+            except Exception as exc:  # a lost worker, a cancelled task
+                record = _lost_record(futures[fut], suite_name, exc)
+            done(record)
+    finally:
+        try:
+            client.cancel(list(futures))
+        except Exception:  # pragma: no cover - best effort on shutdown
+            pass
+        client.close()
+        if cluster is not None:
+            cluster.close()
+
+
 @dataclass
 class RunSummary:
     total: int = 0
@@ -111,9 +243,27 @@ class RunSummary:
 
 
 def run_suite(suite, store: Store, *, jobs: int = 1, force: bool = False,
-              progress: bool = True) -> RunSummary:
-    """Run every case of ``suite`` not yet finished in ``store``."""
+              progress: bool = True, dask: str | None = None) -> RunSummary:
+    """Run every case of ``suite`` not yet finished in ``store``.
+
+    ``jobs > 1``: a local process pool.  ``dask``: ``"LOCAL:N"`` (a
+    ``distributed.LocalCluster`` of N single-threaded worker processes, numba
+    given cpu_count // N threads each) or a scheduler address
+    (``"tcp://host:8786"``); ``jobs`` is then ignored.  ExecutorError (one
+    line) for a bad address, a scheduler that cannot be reached, or dask
+    missing.
+    """
+    if dask is not None:
+        parse_dask_address(dask)  # fail before anything runs
+        try:
+            import distributed  # noqa: F401
+        except ImportError:
+            raise ExecutorError(DASK_HINT) from None
     summary = RunSummary(total=len(suite.cases))
+    # long cases checkpoint here; --force starts them afresh
+    workdir = str(store.suite_dir(suite.name) / ".checkpoints")
+    if force:
+        shutil.rmtree(workdir, ignore_errors=True)
     todo = []
     for case in suite.cases:
         if not force and store.is_done(suite.name, case_id(case)):
@@ -132,16 +282,19 @@ def run_suite(suite, store: Store, *, jobs: int = 1, force: bool = False,
         bar.update(1)
 
     try:
-        if jobs <= 1 or len(todo) <= 1:
+        if dask is not None:
+            if todo:
+                _run_dask(todo, suite.name, dask, done, workdir)
+        elif jobs <= 1 or len(todo) <= 1:
             for case in todo:
-                done(execute(case, suite.name))
+                done(execute(case, suite.name, workdir))
         else:
             threads = max(1, (os.cpu_count() or 1) // jobs)
             # spawn, not fork: numba's OpenMP threads do not survive a fork
             ctx = multiprocessing.get_context("spawn")
             with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx,
                                      initializer=_init_worker, initargs=(threads,)) as pool:
-                futures = [pool.submit(execute, c, suite.name) for c in todo]
+                futures = [pool.submit(execute, c, suite.name, workdir) for c in todo]
                 try:
                     for fut in as_completed(futures):
                         done(fut.result())

@@ -1,5 +1,5 @@
 """The quick ISPH verification suites run end to end with their gates (as in CI)."""
-from html import escape as html_escape
+from markupsafe import escape as html_escape
 from pathlib import Path
 
 import pytest
@@ -27,6 +27,6 @@ def test_quick_flow_suite_gates_pass(name, tmp_path):
     html = build_report(suite_meta(suite), records, results, tmp_path / "report")
     text = html.read_text()
     for r in results:
-        assert html_escape(r["name"]) in text
+        assert str(html_escape(r["name"])) in text  # escaped as Jinja does
     for png in html.parent.glob("*.png"):
         assert png.stat().st_size > 1000

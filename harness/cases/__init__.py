@@ -7,11 +7,12 @@ from .base import CaseError, case_id
 from .cavity import CavityCase
 from .channel import CouetteCase, PoiseuilleCase
 from .hydrostatic import HydrostaticCase
+from .openfoam import OpenFOAMCase
 from .patch import PatchCase
 from .taylor_green import TaylorGreenCase
 
 KINDS = {cls.kind: cls for cls in (PatchCase, TaylorGreenCase, PoiseuilleCase, CouetteCase,
-                                   HydrostaticCase, CavityCase)}
+                                   HydrostaticCase, OpenFOAMCase, CavityCase)}
 
 __all__ = ["KINDS", "CaseError", "case_id", "PatchCase", "TaylorGreenCase", "PoiseuilleCase",
-           "CouetteCase", "HydrostaticCase", "CavityCase"]
+           "CouetteCase", "HydrostaticCase", "OpenFOAMCase", "CavityCase"]

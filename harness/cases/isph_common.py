@@ -11,8 +11,10 @@ import numpy as np
 from ..isph import FlowState, Solver, SolverConfig
 from .base import case_id, require
 
-#: where long runs keep their checkpoints (one file per case id)
-CHECKPOINT_DIR = Path(os.environ.get("HARNESS_CHECKPOINT_DIR", "results/.checkpoints"))
+def checkpoint_dir() -> Path:
+    """Where long runs keep their checkpoints: the runner points this at the
+    store's ``<suite>/.checkpoints`` (HARNESS_CHECKPOINT_DIR)."""
+    return Path(os.environ.get("HARNESS_CHECKPOINT_DIR", "results/.checkpoints"))
 
 
 def validate_common(case):
@@ -42,10 +44,10 @@ def run_solver(case, cfg, state, *, domain=None, t_end=None, stops=(), on_stop=N
 
     ``callback(solver)`` after every step may return True to stop early.
 
-    Long runs checkpoint to CHECKPOINT_DIR/<case id>.npz and resume from it;
+    Long runs checkpoint to checkpoint_dir()/<case id>.npz and resume from it;
     the checkpoint is removed once the case has finished.
     """
-    ck = CHECKPOINT_DIR / f"{case_id(case)}.npz" if checkpoint_every else None
+    ck = checkpoint_dir() / f"{case_id(case)}.npz" if checkpoint_every else None
     if ck is not None:
         solver = Solver.resume(cfg, state, ck, domain=domain, checkpoint_every=checkpoint_every,
                                series_every=series_every, constraint=constraint)

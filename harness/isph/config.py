@@ -37,7 +37,7 @@ class SolverConfig:
     shift_max: float = 0.1
     pressure_gradient: str = "corrected"
     ppe_rtol: float = 1e-8
-    ppe_maxiter: int = 500
+    ppe_maxiter: int = 2000
     amg_every: int = 10
     skin: float = 0.2
     period: tuple = field(default_factory=tuple)

@@ -104,10 +104,17 @@ def source_printed(rho, alpha, dt, density_ratio, div_u):
     return alpha * rho * (1.0 - density_ratio) / dt**2 + (alpha - 1.0) * rho * div_u / dt
 
 
-class PressureSolver:
-    """CG preconditioned by pyamg smoothed aggregation, rebuilt every few steps."""
+#: systems smaller than this use Jacobi-preconditioned CG: more iterations, but
+#: each is a bare sparse product, cheaper than pyamg's Python-level V-cycle
+#: (measured at 1.6k unknowns: 2-3 ms against 15 ms per solve)
+AMG_MIN = 8000
 
-    def __init__(self, rtol=1e-8, maxiter=500, rebuild_every=10):
+
+class PressureSolver:
+    """CG preconditioned by pyamg smoothed aggregation (rebuilt every few steps),
+    or by the diagonal (Jacobi) below AMG_MIN unknowns."""
+
+    def __init__(self, rtol=1e-8, maxiter=2000, rebuild_every=10):
         self.rtol = rtol
         self.maxiter = maxiter
         self.rebuild_every = rebuild_every
@@ -122,10 +129,14 @@ class PressureSolver:
         if singular:
             rhs = rhs - rhs.mean()
             a = a + sp.identity(a.shape[0], format="csr") * (1e-10 * a.diagonal().mean())
-        if (self._ml is None or self._size != a.shape[0]
-                or step % self.rebuild_every == 0):
-            self._ml = pyamg.smoothed_aggregation_solver(a, symmetry="symmetric")
-            self._size = a.shape[0]
+        if a.shape[0] < AMG_MIN:
+            precond = sp.diags(1.0 / a.diagonal())
+        else:
+            if (self._ml is None or self._size != a.shape[0]
+                    or step % self.rebuild_every == 0):
+                self._ml = pyamg.smoothed_aggregation_solver(a, symmetry="symmetric")
+                self._size = a.shape[0]
+            precond = self._ml.aspreconditioner(cycle="V")
         iters = [0]
 
         def count(_):
@@ -135,8 +146,8 @@ class PressureSolver:
         if norm_b == 0.0:
             self.last_iterations, self.last_residual = 0, 0.0
             return np.zeros_like(rhs), True
-        x, info = cg(a, rhs, x0=x0, rtol=self.rtol, maxiter=self.maxiter,
-                     M=self._ml.aspreconditioner(cycle="V"), callback=count)
+        x, info = cg(a, rhs, x0=x0, rtol=self.rtol, maxiter=self.maxiter, M=precond,
+                     callback=count)
         self.last_iterations = iters[0]
         self.last_residual = float(np.linalg.norm(rhs - a @ x) / norm_b)
         if singular:

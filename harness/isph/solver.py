@@ -38,6 +38,11 @@ from . import ppe, shifting, walls
 from .config import SolverConfig
 from .state import FlowState
 
+#: below this many particles a step runs on one numba thread: the parallel
+#: regions are then so short that waking a second thread costs more than it
+#: saves, and on a shared machine a descheduled thread stalls every region
+PARALLEL_MIN = 20000
+
 SERIES = ("t", "kinetic_energy", "max_div", "density_error", "ppe_iterations",
           "ppe_residual", "max_speed", "reflections")
 
@@ -134,6 +139,18 @@ class Solver:
 
     # ------------------------------------------------------------ the step
     def step(self):
+        """One projection step (see the module docstring)."""
+        import numba
+
+        threads = 1 if len(self.state.pos) < PARALLEL_MIN else numba.config.NUMBA_NUM_THREADS
+        old = numba.get_num_threads()
+        numba.set_num_threads(threads)
+        try:
+            self._step()
+        finally:
+            numba.set_num_threads(old)
+
+    def _step(self):
         cfg, st, dt = self.cfg, self.state, self.dt
         fluid, h, kernel = self.fluid, self.h, cfg.kernel
         tm = self.timers

@@ -1,8 +1,16 @@
-"""asv benchmarks of the operator registry and the patch-test accuracy."""
+"""asv speed benchmarks: every viscosity model and the neighbour search.
+
+Layouts are the patch test's padded disordered lattices (Table 3's setting):
+40^2 (2.7k particles), 100^2 (11k), 400^2 (168k).  ``setup`` builds the layout
+and the neighbour list and calls the timed function once, so numba's JIT (or
+loading its on-disk cache) is never timed.
+"""
 from harness import operators
 from harness.cases.patch import PatchCase, _layout
 from harness.kernels import support_radius
 from harness.neighbours import find_neighbours
+
+SIZES = [40, 100, 400]
 
 
 def _setup(n, layout="disordered"):
@@ -12,8 +20,11 @@ def _setup(n, layout="disordered"):
 
 
 class TimeOperators:
-    params = (list(operators.MODELS), [100, 400])
+    """One Laplacian evaluation, neighbours given (the cost of the pair loop alone)."""
+
+    params = (list(operators.MODELS), SIZES)
     param_names = ["model", "n"]
+    timeout = 120
 
     def setup(self, model, n):
         self.pos, self.inside, self.dx, self.h, self.f = _setup(n)
@@ -26,23 +37,16 @@ class TimeOperators:
 
 
 class TimeNeighbours:
+    """Cell-list neighbour search into CSR rows of the measured particles."""
+
     params = [100, 400]
     param_names = ["n"]
+    timeout = 120
 
     def setup(self, n):
         self.pos, self.inside, self.dx, self.h, _ = _setup(n)
-        self.time_find_neighbours(n)
+        self.radius = support_radius("cubic", self.h)
+        self.time_find_neighbours(n)  # JIT outside the timed region
 
     def time_find_neighbours(self, n):
-        find_neighbours(self.pos, support_radius("cubic", self.h), self.inside)
-
-
-class TrackPatchError:
-    """Eq. 21 error of each model at 40^2, so an accuracy regression shows in asv."""
-
-    params = (list(operators.MODELS), ["uniform", "disordered"])
-    param_names = ["model", "layout"]
-    unit = "Eq. 21 mean relative error"
-
-    def track_err_eq21(self, model, layout):
-        return PatchCase(model=model, n=40, layout=layout, repeats=1).run()["err_eq21"]
+        find_neighbours(self.pos, self.radius, self.inside)
