@@ -15,6 +15,35 @@ def make_lattice(n, dim=2, c=1.3, kernel="cubic", amplitude=0.0, seed=7):
     return pos, inside, dx, h
 
 
+#: the cases of the tiny patch suite several test files run (8 cases, ~1 s)
+TINY_CASES = """
+kind = "patch"
+[defaults]
+repeats = 1
+[[cases]]
+model = ["VISC-01", "VISC-03"]
+n = [10, 20]
+layout = ["uniform", "disordered"]
+"""
+
+TINY_GATE = """
+[[gates]]
+name = "VISC-03 below VISC-01, disordered"
+type = "less_than"
+why = "test"
+metric = "err_eq21"
+where = { layout = "disordered" }
+a = { model = "VISC-03" }
+b = { model = "VISC-01" }
+"""
+
+
+def tiny_suite(name="tiny", description="", gate=True):
+    """TOML text of the tiny patch suite (with its one gate unless gate=False)."""
+    head = f'name = "{name}"\n' + (f'description = "{description}"\n' if description else "")
+    return head + TINY_CASES + (TINY_GATE if gate else "")
+
+
 @pytest.fixture
 def lattice():
     return make_lattice

@@ -18,33 +18,15 @@ import pytest
 from harness import cli
 from harness.runner import ExecutorError, Store, parse_dask_address, run_suite
 from harness.suite import load_suite
+from conftest import TINY_GATE, tiny_suite
 
 distributed = pytest.importorskip(
     "distributed", reason="dask[distributed] is not installed: pip install -e '.[dask]' "
                           "(the test extra includes it)")
 pytestmark = pytest.mark.dask
 
-TINY = """
-name = "tiny"
-kind = "patch"
-[defaults]
-repeats = 1
-[[cases]]
-model = ["VISC-01", "VISC-03"]
-n = [10, 20]
-layout = ["uniform", "disordered"]
-"""
+TINY = tiny_suite(gate=False)
 
-GATE = """
-[[gates]]
-name = "VISC-03 below VISC-01, disordered"
-type = "less_than"
-why = "test"
-metric = "err_eq21"
-where = { layout = "disordered" }
-a = { model = "VISC-03" }
-b = { model = "VISC-01" }
-"""
 
 # the first case is tiny, the others take a good fraction of a second each,
 # so the client can be killed after the first record and before the last
@@ -133,7 +115,7 @@ def test_dask_records_equal_the_serial_ones_and_numba_compiles_once_per_worker(
 
 def test_cli_run_and_gate_on_a_local_cluster_match_the_serial_run(tmp_path, capsys, cluster):
     c, _ = cluster
-    text = TINY + GATE
+    text = TINY + TINY_GATE
     p = write(tmp_path, text.replace('n = [10, 20]', 'n = [10, 16]'), "tiny.toml")
     st, ser = tmp_path / "st", tmp_path / "serial"
     assert cli.main(["run", str(p), "--store", str(st), "--no-report", "--no-progress",

@@ -31,6 +31,7 @@ import pytest
 
 from harness.runner import Store, run_suite
 from harness.suite import load_suite
+from conftest import tiny_suite
 
 CHROMIUM = os.environ.get("HARNESS_CHROMIUM") or shutil.which("chromium") or "/usr/bin/chromium"
 pytestmark = [
@@ -44,25 +45,7 @@ FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-
          "--disable-background-networking", "--disable-component-update", "--disable-sync",
          "--disable-dev-shm-usage", "--hide-scrollbars", "--mute-audio"]
 
-SUITE = """
-name = "browser_tiny"
-kind = "patch"
-description = "Tiny patch suite for the browser test."
-[defaults]
-repeats = 1
-[[cases]]
-model = ["VISC-01", "VISC-03"]
-n = [10, 20]
-layout = ["uniform", "disordered"]
-[[gates]]
-name = "VISC-03 below VISC-01, disordered"
-type = "less_than"
-why = "test"
-metric = "err_eq21"
-where = { layout = "disordered" }
-a = { model = "VISC-03" }
-b = { model = "VISC-01" }
-"""
+SUITE = tiny_suite("browser_tiny", "Tiny patch suite for the browser test.")
 
 # Runs in the page; resolves to {images, links, external} once every image settled.
 CHECK_JS = r"""

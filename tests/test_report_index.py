@@ -8,26 +8,9 @@ from harness import cli
 from harness.report.index import build_index, openfoam_version, suite_files
 from harness.runner import Store, run_suite
 from harness.suite import load_suite
+from conftest import tiny_suite
 
-TINY = """
-name = "tiny"
-kind = "patch"
-description = "Tiny patch suite."
-[defaults]
-repeats = 1
-[[cases]]
-model = ["VISC-01", "VISC-03"]
-n = [10, 20]
-layout = ["uniform", "disordered"]
-[[gates]]
-name = "VISC-03 below VISC-01, disordered"
-type = "less_than"
-why = "test"
-metric = "err_eq21"
-where = { layout = "disordered" }
-a = { model = "VISC-03" }
-b = { model = "VISC-01" }
-[[gates]]
+TINY = tiny_suite(description="Tiny patch suite.") + """[[gates]]
 name = "an impossible gate"
 type = "max_value"
 why = "to see a FAIL"

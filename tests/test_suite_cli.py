@@ -11,27 +11,11 @@ from harness.analysis import records_frame
 from harness.gates import evaluate_all
 from harness.runner import Store, run_suite, suite_records
 from harness.suite import SuiteError, load_suite
+from conftest import tiny_suite
 
 ROOT = Path(__file__).resolve().parent.parent
 
-TINY = """
-name = "tiny"
-kind = "patch"
-[defaults]
-repeats = 1
-[[cases]]
-model = ["VISC-01", "VISC-03"]
-n = [10, 20]
-layout = ["uniform", "disordered"]
-[[gates]]
-name = "VISC-03 below VISC-01, disordered"
-type = "less_than"
-why = "test"
-metric = "err_eq21"
-where = { layout = "disordered" }
-a = { model = "VISC-03" }
-b = { model = "VISC-01" }
-"""
+TINY = tiny_suite()
 
 
 def write(tmp_path, text, name="s.toml"):
