@@ -12,7 +12,7 @@ from harness.suite import load_suite
 
 ROOT = Path(__file__).resolve().parent.parent
 QUICK = ["taylor_green_quick", "poiseuille_quick", "couette_quick", "hydrostatic_quick",
-         "cavity_quick"]
+         "cavity_quick", "cylinder_quick"]
 
 
 @pytest.mark.parametrize("name", QUICK)

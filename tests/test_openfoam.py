@@ -399,3 +399,31 @@ def test_reference_check_reproduces_committed(tmp_path, capsys):
     assert "PASS  cavity-re100-n32" in out
     assert (tmp_path / "check" / "refs" / "cavity-re100-n32" / "metadata.json").is_file()
     assert (tmp_path / "check" / "runs" / "cavity-re100-n32" / "log.icoFoam.000").is_file()
+
+
+# ---------------------------------------------------------------- SPH against OpenFOAM
+@pytest.mark.parametrize("cid", ["cavity-re100-n64", "cylinder-re100-n64"])
+def test_openfoam_deviation_sees_a_known_offset(cid):
+    """The reference sampled at the SPH probe points gives ~0; the same plus 0.01 gives 0.01."""
+    from harness.openfoam.metrics import line, openfoam_deviation
+
+    ref = _committed(cid)
+    ys = np.linspace(0.0, 1.0, 201)
+    cy, cu, _ = line(ref.profiles, "x=0.5")
+    cx, _, cv = line(ref.profiles, "y=0.5")
+    ok_u, ok_v = np.isfinite(cu), np.isfinite(cv)
+    u = np.interp(ys, cy[ok_u], cu[ok_u])
+    v = np.interp(ys, cx[ok_v], cv[ok_v])
+    g = np.linspace(0.0, 1.0, 51)
+    speed = ref.grid["umag"][::2, ::2].astype(float)   # the 101-point grid at every other point
+    assert np.allclose(ref.grid["x"][::2], g)
+    same = openfoam_deviation(ref, ys, u, ys, v, g, speed)
+    assert same["openfoam_ref"] == cid
+    for key in ("of_u_rms", "of_v_rms", "of_speed_rms", "err_u_min_of"):
+        assert same[key] < 1e-3, (key, same[key])
+    off = openfoam_deviation(ref, ys, u + 0.01, ys, v - 0.01, g, speed + 0.01)
+    for key in ("of_u_rms", "of_v_rms", "of_speed_rms", "err_u_min_of"):
+        assert abs(off[key] - 0.01) < 1e-3, (key, off[key])
+    if cid.startswith("cylinder"):
+        # the points inside the body are left out: about half the line crosses it
+        assert same["of_u_points"] < 120

@@ -11,9 +11,13 @@ falls below ``steady_tol``; the time it was reached is recorded either way.
 
 Sampling (Shepard interpolation of the fluid velocity): u along x = 0.5 and
 v along y = 0.5, dense (201 points) and at Ghia et al.'s points; the
-velocity magnitude on a 51 x 51 grid; u_min along x = 0.5 and its location.
+velocity magnitude on a 51 x 51 grid; u_min along x = 0.5 and its location;
+a thinned snapshot of the fluid particles' positions and velocities.
 The comparison with Ghia uses the interior points (the wall values y = 0, 1
-are boundary conditions, not results) and skips the flagged misprints.
+are boundary conditions, not results) and skips the flagged misprints.  The
+comparison with OpenFOAM (``of_*`` metrics, see
+:func:`harness.openfoam.metrics.openfoam_deviation`) uses the finest
+committed reference of the same geometry and Re; its id is recorded.
 """
 from __future__ import annotations
 
@@ -23,13 +27,15 @@ from typing import ClassVar
 import numpy as np
 
 from .. import particles
+from ..openfoam.metrics import extremum, finest_reference, openfoam_deviation
+from ..openfoam.spec import CYLINDER_CENTRE, CYLINDER_RADIUS
 from ..reference import ghia_profile
 from .base import require
 from .isph_common import config_for, initial_state, run_solver, solver_metrics, thin, \
     validate_common
 
 LAYERS = 4
-CYLINDER = (0.5, 0.5, 0.25)
+CYLINDER = (*CYLINDER_CENTRE, CYLINDER_RADIUS)
 GHIA_RE = (100, 400, 1000, 3200, 5000, 7500, 10000)
 
 
@@ -138,21 +144,25 @@ class CavityCase:
                 "series_t": thin(solver.state.series["t"]),
                 "series_ke": thin(solver.state.series["kinetic_energy"])}
 
+    def _probe(self, solver, x, y):
+        """Fluid velocity at (x, y); NaN inside the cylinder (not fluid there)."""
+        vel = solver.probe(np.stack([x, y], 1))
+        if self.cylinder:
+            vel[np.hypot(x - CYLINDER[0], y - CYLINDER[1]) < CYLINDER[2]] = np.nan
+        return vel
+
     def _sample(self, solver) -> dict:
         ys = np.linspace(0.0, 1.0, 201)
-        line_u = solver.probe(np.stack([np.full_like(ys, 0.5), ys], 1))[:, 0]
-        line_v = solver.probe(np.stack([ys, np.full_like(ys, 0.5)], 1))[:, 1]
+        line_u = self._probe(solver, np.full_like(ys, 0.5), ys)[:, 0]
+        line_v = self._probe(solver, ys, np.full_like(ys, 0.5))[:, 1]
         out = {"line_y": ys.tolist(), "line_u": _nan_to_none(line_u),
                "line_x": ys.tolist(), "line_v": _nan_to_none(line_v)}
-        ok = np.isfinite(line_u)
-        k = int(np.nanargmin(np.where(ok, line_u, np.nan)))
-        out["u_min"] = float(line_u[k])
-        out["u_min_y"] = float(ys[k])
-        out["v_max"] = float(np.nanmax(line_v))
-        out["v_min"] = float(np.nanmin(line_v))
+        out["u_min"], out["u_min_y"] = extremum(ys, line_u, "min")
+        out["v_max"], out["v_max_x"] = extremum(ys, line_v, "max")
+        out["v_min"], out["v_min_x"] = extremum(ys, line_v, "min")
         g = np.linspace(0.0, 1.0, 51)
         gx, gy = np.meshgrid(g, g, indexing="xy")
-        mag = np.linalg.norm(solver.probe(np.stack([gx.ravel(), gy.ravel()], 1)), axis=1)
+        mag = np.linalg.norm(self._probe(solver, gx.ravel(), gy.ravel()), axis=1)
         out["grid"] = g.tolist()
         out["speed_grid"] = _nan_to_none(mag.reshape(gx.shape))
         if int(self.re) in GHIA_RE and not self.cylinder:
@@ -167,7 +177,23 @@ class CavityCase:
             ref_u = ghia_profile("u", int(self.re))
             out["ghia_u_min"] = float(ref_u["value"].min())
             out["err_u_min"] = abs(out["u_min"] - out["ghia_u_min"])
+        ref = finest_reference("cylinder" if self.cylinder else "cavity", int(round(self.re)))
+        if ref is not None and ref.spec.re == self.re:
+            out.update(openfoam_deviation(ref, ys, line_u, ys, line_v, g, mag.reshape(gx.shape)))
+        out["particles"] = _snapshot(solver)
         return out
+
+
+def _snapshot(solver, most=1600):
+    """Fluid positions and velocities (at most ``most`` particles, evenly thinned)
+    for the particle vector plots (the paper's Figures 7 and 11b)."""
+    st = solver.state
+    idx = np.flatnonzero(solver.fluid)
+    if len(idx) > most:
+        idx = idx[np.linspace(0, len(idx) - 1, most).round().astype(int)]
+    return {k: np.round(a, 4).tolist() for k, a in
+            (("x", st.pos[idx, 0]), ("y", st.pos[idx, 1]),
+             ("u", st.velocity[idx, 0]), ("v", st.velocity[idx, 1]))}
 
 
 def _nan_to_none(a):

@@ -79,12 +79,15 @@ def _specs(ids, default):
 
     if not ids:
         return list(default)
+    known = {s.case_id: s for s in default}
     out = []
     for text in ids:
         try:
-            out.append(parse_case_id(text))
+            spec = parse_case_id(text)
         except SpecError as exc:
             raise _user_error(str(exc)) from None
+        # a suite case keeps its own settings (e.g. a smaller Courant number)
+        out.append(known.get(spec.case_id, spec))
     return out
 
 

@@ -99,3 +99,77 @@ def profile_metrics(profiles: pd.DataFrame, re: int, geometry: str = "cavity") -
         out.update(ghia_deviation(y, u, "u", re))
         out.update(ghia_deviation(x, v, "v", re))
     return out
+
+
+def finest_reference(geometry: str, re: int, root=None):
+    """The committed reference of this geometry and Re with the most cells, or None."""
+    from .spec import SUITE_CASES
+    from .store import has_reference, load_reference
+
+    specs = sorted((s for s in SUITE_CASES if s.geometry == geometry and s.re == re
+                    and has_reference(s.case_id, root)), key=lambda s: s.cells)
+    return load_reference(specs[-1].case_id, root) if specs else None
+
+
+def _outside_body(x, y, geometry):
+    from .spec import CYLINDER_CENTRE, CYLINDER_RADIUS
+
+    if geometry != "cylinder":
+        return np.ones(np.shape(x), dtype=bool)
+    return np.hypot(np.asarray(x) - CYLINDER_CENTRE[0],
+                    np.asarray(y) - CYLINDER_CENTRE[1]) > CYLINDER_RADIUS
+
+
+def openfoam_deviation(ref, line_y, line_u, line_x, line_v, grid, speed) -> dict:
+    """How far a sampled SPH result is from an OpenFOAM reference (Figs 8-10, 12-14).
+
+    ``line_u`` is u(0.5, line_y), ``line_v`` is v(line_x, 0.5), ``speed`` |u|
+    on the ``grid`` x ``grid`` points (indexed [y, x]); NaN where not sampled.
+    The reference's lines are interpolated linearly (its samples are 200 to a
+    side, finer than any SPH spacing here) at our interior points outside the
+    body; the wall points are boundary conditions and left out.
+
+    * ``of_u_rms`` / ``of_u_max``, ``of_v_rms`` / ``of_v_max``: RMS and max of
+      |ours - OpenFOAM| along the two centre lines (units of U0);
+    * ``of_speed_rms`` / ``of_speed_max``: the same for |u| on the grid;
+    * ``of_u_min`` and ``err_u_min_of = |u_min - of_u_min|``: the minimum of
+      u(0.5, y) (parabola vertex, as for the reference) -- Figure 14's Err.
+    """
+    from scipy.interpolate import RegularGridInterpolator
+
+    geometry = ref.spec.geometry
+    out = {"openfoam_ref": ref.case_id}
+    for comp, name, coord, ours in (("u", "x=0.5", line_y, line_u),
+                                    ("v", "y=0.5", line_x, line_v)):
+        c_ref, u_ref, v_ref = line(ref.profiles, name)
+        f_ref = u_ref if comp == "u" else v_ref
+        ok_ref = np.isfinite(f_ref)
+        c = np.asarray(coord, float)
+        f = np.asarray(ours, float)
+        px, py = (np.full_like(c, 0.5), c) if comp == "u" else (c, np.full_like(c, 0.5))
+        use = np.isfinite(f) & (c > 0) & (c < 1) & _outside_body(px, py, geometry)
+        # the reference's line has a gap at the body: no interpolation across it
+        ref_at = np.interp(c[use], c_ref[ok_ref], f_ref[ok_ref])
+        gap = _outside_body(*((np.full(use.sum(), 0.5), c[use]) if comp == "u"
+                              else (c[use], np.full(use.sum(), 0.5))), geometry)
+        dev = np.abs(f[use][gap] - ref_at[gap])
+        out[f"of_{comp}_rms"] = float(np.sqrt(np.mean(dev**2)))
+        out[f"of_{comp}_max"] = float(dev.max())
+        out[f"of_{comp}_points"] = int(dev.size)
+    g = np.asarray(grid, float)
+    gx, gy = np.meshgrid(g, g, indexing="xy")
+    interp = RegularGridInterpolator((ref.grid["y"], ref.grid["x"]),
+                                     ref.grid["umag"].astype(float), bounds_error=False)
+    ref_speed = interp(np.stack([gy.ravel(), gx.ravel()], 1)).reshape(gx.shape)
+    s = np.asarray(speed, float)
+    both = np.isfinite(s) & np.isfinite(ref_speed) & _outside_body(gx, gy, geometry)
+    dev = np.abs(s[both] - ref_speed[both])
+    out["of_speed_rms"] = float(np.sqrt(np.mean(dev**2)))
+    out["of_speed_max"] = float(dev.max())
+    y_ref, u_ref, _ = line(ref.profiles, "x=0.5")
+    out["of_u_min"] = extremum(y_ref, u_ref, "min")[0]
+    y = np.asarray(line_y, float)
+    u = np.asarray(line_u, float)
+    keep = np.isfinite(u) & _outside_body(np.full_like(y, 0.5), y, geometry)
+    out["err_u_min_of"] = abs(extremum(y[keep], u[keep], "min")[0] - out["of_u_min"])
+    return out

@@ -34,6 +34,8 @@ STEADY_TOL = 1e-4       # max |U(t) - U(t - 5 s)| / U0 for "steady"
 T_MIN = 10.0
 T_MAX = {100: 60.0, 400: 120.0, 1000: 200.0}   # default cap for other Re: 200 s
 CYLINDER_D = 0.5
+CYLINDER_CENTRE = (0.5, 0.5)  # the geometry the SPH cylinder case uses too
+CYLINDER_RADIUS = CYLINDER_D / 2
 CYLINDER_GRADING = 0.5  # radial cell size at the cylinder / at the cavity wall
 GEOMETRIES = ("cavity", "cylinder")
 
@@ -138,6 +140,9 @@ def parse_case_id(text: str) -> CaseSpec:
 SUITE_CASES = tuple(
     [CaseSpec("cavity", re_, n) for re_ in (100, 400, 1000) for n in (32, 64, 128, 256)]
     + [CaseSpec("cylinder", 1000, n) for n in (32, 64)]
+    # at Co = 0.9 the Re = 100 4 x 64^2 O-grid diverged at t = 0.1 (Courant 10 in the
+    # start-up transient); Co = 0.45 runs to the steady state
+    + [CaseSpec("cylinder", 100, 32), CaseSpec("cylinder", 100, 64, courant=0.45)]
 )
 
 #: Cheap enough to rebuild in ``harness reference check`` (seconds to a minute each).

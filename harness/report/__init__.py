@@ -24,6 +24,12 @@ def _flows(suite, records, gates, out_dir):
     return build(suite, records, gates, out_dir)
 
 
+def _cavity(suite, records, gates, out_dir):
+    from .cavity import build
+
+    return build(suite, records, gates, out_dir)
+
+
 def _openfoam(suite, records, gates, out_dir):
     from .openfoam import build
 
@@ -32,7 +38,7 @@ def _openfoam(suite, records, gates, out_dir):
 
 #: suite kind -> builder(suite, records, gates, out_dir) -> Path of index.html
 BUILDERS = {"patch": _patch, "taylor_green": _flows, "poiseuille": _flows, "couette": _flows,
-            "hydrostatic": _flows, "cavity": _flows, "openfoam": _openfoam}
+            "hydrostatic": _flows, "cavity": _cavity, "openfoam": _openfoam}
 
 
 def build_report(suite: dict, records: list[dict], gates: list[dict], out_dir) -> Path:

@@ -32,18 +32,12 @@ METRICS = {
                     ("spurious_velocity", "max |u| / sqrt(g H)")],
 }
 METRICS["couette"] = METRICS["poiseuille"]
-METRICS["cavity"] = [("err_u_min", "|u_min - u_min,Ghia| on x = 0.5"),
-                     ("ghia_u_rms", "RMS deviation from Ghia, u(0.5, y)"),
-                     ("ghia_v_rms", "RMS deviation from Ghia, v(x, 0.5)")]
-TITLES = {"cavity": "Lid-driven cavity", "taylor_green": "Taylor-Green vortex",
+TITLES = {"taylor_green": "Taylor-Green vortex",
           "poiseuille": "Poiseuille flow",
           "couette": "Couette start-up", "hydrostatic": "Hydrostatic tank"}
 #: peer numbers to print beside ours (measured with PySPH, see the ISPH issue)
 PEERS = {"taylor_green": "PySPH's ISPH scheme (shifting every step): 50^2 decay-rate "
-                         "error 0.7 %, L1 3.0 %, 11 s; 100^2 0.2 %, 0.47 %, 148 s.",
-         "cavity": "PySPH's cavity example (transport-velocity WCSPH, Re = 100, t = 10): "
-                   "50^2 |u_min - (-0.21090)| = 0.009, RMS 0.0137, 164 s; 100^2 0.0013, "
-                   "0.0064, 1207 s."}
+                         "error 0.7 %, L1 3.0 %, 11 s; 100^2 0.2 %, 0.47 %, 148 s."}
 
 
 def _variant_cols(df):
@@ -171,31 +165,6 @@ def _curves(df, kind, out_dir):
                              "Particle velocities u_x against y (dots) at t = 0.1, 0.2 and 1 "
                              "with the series solution (lines), finest resolution. The series "
                              "is evaluated by harness.cases.channel for the plot only.")]
-    if kind == "cavity" and "line_u" in finest:
-        from ..reference import ghia_profile
-        fig, axes = plt.subplots(1, 2, figsize=(11, 4.2), layout="constrained")
-        re = int(finest["re"].iloc[0])
-        for r in finest.itertuples():
-            st = model_style(r.model)
-            u = np.array(r.line_u, dtype=float)
-            v = np.array(r.line_v, dtype=float)
-            axes[0].plot(u, r.line_y, color=st["color"], label=r.model)
-            axes[1].plot(r.line_x, v, color=st["color"], label=r.model)
-        try:
-            gu, gv = ghia_profile("u", re), ghia_profile("v", re)
-            axes[0].plot(gu["value"], gu["coord"], "ko", mfc="white", label="Ghia et al. 1982")
-            axes[1].plot(gv["coord"], gv["value"], "ko", mfc="white", label="Ghia et al. 1982")
-        except ValueError:
-            pass
-        axes[0].set_xlabel("u(0.5, y)")
-        axes[0].set_ylabel("y")
-        axes[1].set_xlabel("x")
-        axes[1].set_ylabel("v(x, 0.5)")
-        axes[1].legend(frameon=False, fontsize=8)
-        return [figure_block(fig, out_dir, "fig_centrelines", "Centre-line velocities",
-                             f"u along x = 0.5 and v along y = 0.5 (Shepard interpolation) at "
-                             f"n = {int(df['n'].max())}, Re = {re}, each model, with Ghia et "
-                             "al.'s points (flagged misprints left out). Mirrors Figure 9.")]
     if kind == "hydrostatic" and "profile_p" in finest:
         fig, ax = plt.subplots(figsize=(6, 4), layout="constrained")
         for i, r in enumerate(finest.itertuples()):

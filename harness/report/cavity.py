@@ -1,0 +1,393 @@
+"""Report of the cavity suites (Section 5 of Zheng, Ma & Shao 2018).
+
+One section per flow in the records (lid-driven cavity or cavity with a
+cylinder, at each Re): each model's errors against resolution, OpenFOAM's own
+numbers at its meshes, and the analogues of the paper's figures --
+
+* Figure 7 / 11b: particle vector plots (coarsest and finest resolution);
+* Figure 8 / 12: velocity-amplitude maps of every model beside OpenFOAM's;
+* Figure 9 / 13: u(0.5, y) and v(x, 0.5) against Ghia and OpenFOAM, with
+  enlarged panels where the profiles bend most;
+* Figure 10 / 14: Err = |ux_min,n - ux_min,ref| against particle number,
+  with OpenFOAM's own error at its meshes on the same axes;
+
+and a verdict, from the numbers, set beside the paper's conclusion (VISC-04
+best in both flows).  The SPH numbers come from the records; the OpenFOAM
+profiles and maps from the committed references (reference/openfoam/).
+"""
+from __future__ import annotations
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+import pandas as pd  # noqa: E402
+
+from .. import analysis as A  # noqa: E402
+from .common import clear_figures, figure_block, slug, table_html, write_page  # noqa: E402
+from .figures import _models, model_style  # noqa: E402
+
+GHIA_METRICS = [("err_u_min", "Err = |u_min - u_min,Ghia|"),
+                ("ghia_u_rms", "RMS dev. from Ghia, u(0.5, y)"),
+                ("ghia_v_rms", "RMS dev. from Ghia, v(x, 0.5)")]
+OF_METRICS = [("err_u_min_of", "Err = |u_min - u_min,OpenFOAM|"),
+              ("of_u_rms", "RMS dev. from OpenFOAM, u(0.5, y)"),
+              ("of_v_rms", "RMS dev. from OpenFOAM, v(x, 0.5)"),
+              ("of_speed_rms", "RMS dev. from OpenFOAM, |u| on the grid")]
+COST = [("solver_wall_s", "wall time (s)"), ("time_per_step_s", "time per step (s)"),
+        ("steady_time", "steady at t"), ("wall_reflections", "wall reflections")]
+PAPER = {
+    False: ("The paper (Section 5.1, Figures 9-10): the four models are similar on the "
+            "centre lines, VISC-04 agrees best with Ghia where the profiles bend most, "
+            "and VISC-04 has the smallest Err(u_min) at every resolution; every model's "
+            "Err falls with particle number (dx = 0.005 in Figure 9)."),
+    True: ("The paper (Section 5.2, Figures 13-14): the models are similar except in the "
+           "enlarged portions, where VISC-04 is closest to OpenFOAM; VISC-04 has the "
+           "smallest Err(u_min) against OpenFOAM, and every model's Err falls with "
+           "particle number."),
+}
+PEER_RE100 = ("Peer to beat at Re = 100 (PySPH's cavity example, transport-velocity WCSPH, "
+              "t = 10, measured on this machine): 50^2 |u_min - (-0.21090)| = 0.009, RMS "
+              "0.0137, 164 s; 100^2 0.0013, 0.0064, 1207 s.")
+
+
+# ---------------------------------------------------------------- OpenFOAM side
+def _openfoam_refs(cylinder: bool, re: int) -> list:
+    """Committed OpenFOAM references of this flow, coarse to fine."""
+    from ..openfoam.spec import SUITE_CASES
+    from ..openfoam.store import has_reference, load_reference
+
+    geo = "cylinder" if cylinder else "cavity"
+    return [load_reference(s.case_id) for s in sorted(SUITE_CASES, key=lambda s: s.cells)
+            if s.geometry == geo and s.re == re and has_reference(s.case_id)]
+
+
+def _openfoam_errors(refs, cylinder: bool) -> pd.DataFrame:
+    """OpenFOAM's own Err(u_min) at each mesh: against Ghia (cavity) or, for the
+    cylinder (no Ghia data), against the finest committed mesh."""
+    rows = []
+    for ref in refs:
+        s = ref.metadata["summary"]
+        row = {"reference": ref.case_id, "cells": ref.spec.cells, "u_min": s["u_min"],
+               "t_end": ref.metadata["end_time"], "wall (s)": ref.metadata.get("wall_time_s")}
+        if cylinder:
+            row["Err vs finest mesh"] = (abs(s["u_min"] - refs[-1].metadata["summary"]["u_min"])
+                                         if ref is not refs[-1] else np.nan)
+        else:
+            row["Err vs Ghia"] = s.get("u_min_err", np.nan)
+            row["RMS dev. from Ghia, u"] = s.get("u_ghia_rms_dev", np.nan)
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
+# ---------------------------------------------------------------- tables
+def _metric_table(g, metrics):
+    cols = {}
+    for metric, name in metrics + COST:
+        if metric in g and g[metric].notna().any():
+            cols[name] = g.pivot_table(index="n", columns="model", values=metric,
+                                       aggfunc="first")
+    if not cols:
+        return None
+    table = pd.concat(cols, axis=1)
+    nf = g.groupby("n")["n_fluid"].first()
+    table.insert(0, ("N fluid", ""), nf.reindex(table.index))
+    return table
+
+
+def _ranking(g, metric):
+    finest = g[g["n"] == g["n"].max()].dropna(subset=[metric]).sort_values(metric)
+    return list(finest.itertuples())
+
+
+def _verdict(g, cylinder, metrics) -> list[dict]:
+    blocks = []
+    key, label = metrics[0]
+    if key not in g:
+        return blocks
+    n_max = int(g["n"].max())
+    rank = _ranking(g, key)
+    if not rank:
+        return blocks
+    best = rank[0].model
+    order = " < ".join(f"{r.model} ({getattr(r, key):.4f})" for r in rank)
+    text = f"At the finest resolution run (n = {n_max}, dx = {1 / n_max:g}), by {label}: {order}."
+    rms = metrics[1][0]
+    if rms in g:
+        r2 = _ranking(g, rms)
+        if r2:
+            text += (f" By {metrics[1][1]}: " + " < ".join(
+                f"{r.model} ({getattr(r, rms):.4f})" for r in r2) + ".")
+    dec = []
+    for model, m in g.groupby("model"):
+        m = m.sort_values("n").dropna(subset=[key])
+        if len(m) >= 2:
+            dec.append(f"{model} {'falls' if np.all(np.diff(m[key]) < 0) else 'does not fall'}")
+    if dec:
+        text += " Err with resolution: " + ", ".join(dec) + "."
+    blocks.append({"type": "verdict", "text": text})
+    agree = "agrees with" if best == "VISC-04" else "differs from"
+    scale = ("" if n_max >= 200 else
+             f" The paper's finest case is dx = 0.005 (n = 200); the finest here is "
+             f"dx = {1 / n_max:g}, so this verdict is at a coarser resolution than the "
+             "paper's.")
+    blocks.append({"type": "text", "text": PAPER[cylinder]})
+    blocks.append({"type": "verdict",
+                   "text": f"Here the best model by Err(u_min) is {best}: this {agree} the "
+                           f"paper's conclusion (VISC-04).{scale}"})
+    return blocks
+
+
+# ---------------------------------------------------------------- figures
+def _body(ax, cylinder):
+    if cylinder:
+        from ..openfoam.spec import CYLINDER_CENTRE, CYLINDER_RADIUS
+        ax.add_patch(plt.Circle(CYLINDER_CENTRE, CYLINDER_RADIUS, color="0.75", zorder=3))
+    ax.set_xlim(0, 1)
+    ax.set_ylim(0, 1)
+    ax.set_aspect("equal")
+
+
+def _fig_vectors(g, cylinder, out_dir, tag):
+    model = "VISC-04" if "VISC-04" in set(g["model"]) else sorted(g["model"])[0]
+    m = g[(g["model"] == model) & g["particles"].notna()].sort_values("n")
+    if m.empty:
+        return []
+    rows = [m.iloc[0]] if len(m) == 1 else [m.iloc[0], m.iloc[-1]]
+    fig, axes = plt.subplots(1, len(rows), figsize=(5.2 * len(rows), 5), squeeze=False,
+                             layout="constrained")
+    for ax, r in zip(axes[0], rows):
+        p = r["particles"]
+        ax.plot(p["x"], p["y"], ".", color="red", ms=1.5)
+        ax.quiver(p["x"], p["y"], p["u"], p["v"], color="black", scale=12, width=0.0025)
+        _body(ax, cylinder)
+        ax.set_title(f"{model}, N = {int(r['n_fluid'])} (dx = {1 / r['n']:g}), "
+                     f"t = {r['t_final']:.0f}", fontsize=9)
+    fig_no = "11b" if cylinder else "7"
+    shown = len(p["x"])
+    return [figure_block(fig, out_dir, f"fig_vectors_{tag}", f"Particle vector plots "
+                         f"(Figure {fig_no})",
+                         f"Fluid particles (red) and their velocities (black) at the end of the "
+                         f"run, {model}, coarsest and finest resolution; at most {shown} "
+                         "particles are stored per case, evenly thinned.")]
+
+
+def _fig_maps(g, refs, cylinder, out_dir, tag):
+    finest = g[g["n"] == g["n"].max()]
+    models = _models(finest["model"])
+    panels = [(f"OpenFOAM {refs[-1].metadata['mesh']['label']}", refs[-1].grid["x"],
+               refs[-1].grid["y"], refs[-1].grid["umag"])] if refs else []
+    for model in models:
+        r = finest[finest["model"] == model].iloc[0]
+        s = np.array(r["speed_grid"], dtype=float)
+        gr = np.array(r["grid"], dtype=float)
+        panels.append((f"{model}, n = {int(r['n'])}", gr, gr, s))
+    fig, axes = plt.subplots(1, len(panels), figsize=(3.3 * len(panels) + 1, 3.5),
+                             squeeze=False, layout="constrained")
+    levels = np.linspace(0, 1, 21)
+    for ax, (title, x, y, s) in zip(axes[0], panels):
+        cs = ax.contourf(x, y, np.clip(np.ma.masked_invalid(s), 0, 1), levels=levels,
+                         cmap="jet")
+        _body(ax, cylinder)
+        ax.set_title(title, fontsize=9)
+    fig.colorbar(cs, ax=axes[0].tolist(), shrink=0.85, label="|u| / U0")
+    fig_no = "12" if cylinder else "8"
+    return [figure_block(fig, out_dir, f"fig_maps_{tag}", f"Velocity amplitude (Figure {fig_no})",
+                         "|u| of the finest OpenFOAM reference and of every model at the "
+                         "finest resolution, same colour scale (SPH: Shepard interpolation "
+                         "on a 51 x 51 grid).")]
+
+
+def _zoom_window(coord, values, kind):
+    v = np.asarray(values, dtype=float)
+    c = np.asarray(coord, dtype=float)
+    ok = np.isfinite(v)
+    k = np.argmin(v[ok]) if kind == "min" else np.argmax(v[ok])
+    c0, v0 = c[ok][k], v[ok][k]
+    return (c0 - 0.12, c0 + 0.12), (v0 - 0.06, v0 + 0.12)
+
+
+def _break_gaps(coord, values, gap=0.05):
+    """Insert NaN where samples are further apart than ``gap`` (the line crosses the
+    body there), so that the plot does not join the two sides."""
+    c = np.asarray(coord, dtype=float)
+    v = np.asarray(values, dtype=float)
+    cut = np.flatnonzero(np.diff(c) > gap) + 1
+    return np.insert(c, cut, np.nan), np.insert(v, cut, np.nan)
+
+
+def _fig_lines(g, refs, cylinder, re, out_dir, tag):
+    from ..openfoam.metrics import line
+    from ..reference import GHIA_RE, ghia_profile
+
+    finest = g[g["n"] == g["n"].max()]
+    fig, axes = plt.subplots(2, 2, figsize=(11, 9), layout="constrained")
+    ghia = (ghia_profile("u", re), ghia_profile("v", re)) if (re in GHIA_RE
+                                                              and not cylinder) else None
+    of = None
+    if refs:
+        yu, uu, _ = line(refs[-1].profiles, "x=0.5")
+        xv, _, vv = line(refs[-1].profiles, "y=0.5")
+        ok_u, ok_v = np.isfinite(uu), np.isfinite(vv)
+        yu, uu = _break_gaps(yu[ok_u], uu[ok_u])
+        xv, vv = _break_gaps(xv[ok_v], vv[ok_v])
+        of = (yu, uu, xv, vv, refs[-1].metadata["mesh"]["label"])
+    for row in (0, 1):
+        au, av = axes[row]
+        for model in _models(finest["model"]):
+            r = finest[finest["model"] == model].iloc[0]
+            st = model_style(model)
+            au.plot(np.array(r["line_u"], dtype=float), r["line_y"], color=st["color"],
+                    label=model)
+            av.plot(r["line_x"], np.array(r["line_v"], dtype=float), color=st["color"],
+                    label=model)
+        if of:
+            au.plot(of[1], of[0], "k--", lw=1.2, label=f"OpenFOAM {of[4]}")
+            av.plot(of[2], of[3], "k--", lw=1.2, label=f"OpenFOAM {of[4]}")
+        if ghia is not None:
+            au.plot(ghia[0]["value"], ghia[0]["coord"], "ks", mfc="white", ms=5,
+                    label="Ghia et al. 1982")
+            av.plot(ghia[1]["coord"], ghia[1]["value"], "ks", mfc="white", ms=5,
+                    label="Ghia et al. 1982")
+        au.set_xlabel("u(0.5, y)")
+        au.set_ylabel("y")
+        av.set_xlabel("x")
+        av.set_ylabel("v(x, 0.5)")
+    if of:  # the enlarged panels: around OpenFOAM's extremum
+        (ylo, yhi), (ulo, uhi) = _zoom_window(of[0], of[1], "min")
+        axes[1][0].set_ylim(ylo, yhi)
+        axes[1][0].set_xlim(ulo, uhi)
+        (xlo, xhi), (vlo, vhi) = _zoom_window(of[2], of[3], "min")
+        axes[1][1].set_xlim(xlo, xhi)
+        axes[1][1].set_ylim(vlo, vhi)
+        axes[1][0].set_title("enlarged: around the minimum of u", fontsize=9)
+        axes[1][1].set_title("enlarged: around the minimum of v", fontsize=9)
+    axes[0][1].legend(frameon=False, fontsize=8)
+    fig_no = "13" if cylinder else "9"
+    n = int(g["n"].max())
+    return [figure_block(fig, out_dir, f"fig_lines_{tag}", f"Centre-line velocities "
+                         f"(Figure {fig_no})",
+                         f"u along x = 0.5 and v along y = 0.5 at n = {n} (dx = {1 / n:g}), every "
+                         "model, with the finest OpenFOAM reference"
+                         + (" and Ghia et al.'s points (flagged misprints left out)"
+                            if ghia is not None else "")
+                         + "; bottom: enlarged where the profiles bend most.")]
+
+
+def _fig_err(g, refs, cylinder, out_dir, tag):
+    key = "err_u_min_of" if cylinder else "err_u_min"
+    if key not in g:
+        return []
+    fig, ax = plt.subplots(figsize=(6.5, 4.5), layout="constrained")
+    for model in _models(g["model"]):
+        m = g[g["model"] == model].sort_values("n").dropna(subset=[key])
+        st = model_style(model)
+        ax.loglog(m["n_fluid"], m[key], "-", marker=st["marker"], color=st["color"],
+                  label=model)
+    of = _openfoam_errors(refs, cylinder)
+    col = "Err vs finest mesh" if cylinder else "Err vs Ghia"
+    if not of.empty and of[col].notna().any():
+        o = of.dropna(subset=[col])
+        ax.loglog(o["cells"], o[col], "k--", marker="D", label="OpenFOAM (cells)")
+    ax.set_xlabel("N (fluid particles; OpenFOAM: cells)")
+    ax.set_ylabel("Err = |u_min,n - u_min,ref|")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(frameon=False, fontsize=8)
+    fig_no = "14" if cylinder else "10"
+    ref_text = ("the finest committed OpenFOAM mesh (OpenFOAM's own points: its coarser "
+                "meshes against its finest)" if cylinder else
+                "Ghia et al. (1982), u_min of Table I")
+    return [figure_block(fig, out_dir, f"fig_err_{tag}", f"Err(u_min) against particle number "
+                         f"(Figure {fig_no})",
+                         f"Err = |ux_min,n - ux_min,ref| on x = 0.5 against {ref_text}, every "
+                         "model, log-log.")]
+
+
+def _fig_history(g, out_dir, tag):
+    finest = g[g["n"] == g["n"].max()]
+    if "series_t" not in finest:
+        return []
+    fig, ax = plt.subplots(figsize=(6.5, 4), layout="constrained")
+    for model in _models(finest["model"]):
+        r = finest[finest["model"] == model].iloc[0]
+        st = model_style(model)
+        ax.plot(r["series_t"], r["series_ke"], color=st["color"], label=model)
+        if r.get("steady_time") is not None and np.isfinite(r.get("steady_time") or np.nan):
+            ax.axvline(r["steady_time"], color=st["color"], ls=":", lw=1)
+    ax.set_xlabel("t")
+    ax.set_ylabel("kinetic energy")
+    ax.legend(frameon=False, fontsize=8)
+    crit = finest["steady_criterion"].iloc[0] if "steady_criterion" in finest else ""
+    return [figure_block(fig, out_dir, f"fig_history_{tag}", "Kinetic energy against time",
+                         f"At the finest resolution; dotted: the time the steady criterion "
+                         f"({crit}) was first met, where it was.")]
+
+
+# ---------------------------------------------------------------- page
+def _flow_section(g, cylinder, re, out_dir):
+    name = ("Cavity with a cylinder" if cylinder else "Lid-driven cavity") + f", Re = {re:g}"
+    tag = slug(name)
+    refs = _openfoam_refs(cylinder, int(round(re)))
+    metrics = OF_METRICS if cylinder else GHIA_METRICS + OF_METRICS
+    blocks = []
+    if int(round(re)) == 100 and not cylinder:
+        blocks.append({"type": "text", "text": PEER_RE100})
+    table = _metric_table(g, metrics)
+    if table is not None:
+        ref_note = (f"OpenFOAM metrics against {g['openfoam_ref'].dropna().iloc[0]}."
+                    if "openfoam_ref" in g and g["openfoam_ref"].notna().any()
+                    else "No OpenFOAM reference for this flow is committed.")
+        blocks.append({"type": "table", "title": f"{name}: each model against resolution",
+                       "html": table_html(table), "notes": [
+                           "Err and RMS deviations in units of U0; Ghia's wall points and "
+                           "flagged misprints are left out. " + ref_note,
+                           "Wall reflections: fluid particles mirrored back across a wall "
+                           "line by the kinematic safeguard (see harness.cases.cavity).",
+                           "Wall times are of one process; cases ran two at a time on a "
+                           "2-core machine, so they are comparable within a suite only "
+                           "roughly."]})
+    rows = []
+    for metric, label in metrics:
+        if metric not in g:
+            continue
+        for model, m in g.groupby("model"):
+            m = m.sort_values("n").dropna(subset=[metric])
+            if m["n"].nunique() >= 2:
+                rows.append({"quantity": label, "model": model,
+                             "order in dx": A.fit_order(m["n"], m[metric]),
+                             "n range": f"{m['n'].min()}-{m['n'].max()}"})
+    if rows:
+        blocks.append({"type": "table", "title": "Convergence orders",
+                       "html": table_html(pd.DataFrame(rows), index=False,
+                                          fixed=["order in dx"]),
+                       "notes": ["Least-squares slope of log(error) against log(n)."]})
+    of = _openfoam_errors(refs, cylinder)
+    if not of.empty:
+        blocks.append({"type": "table", "title": "OpenFOAM (icoFoam) at its meshes",
+                       "html": table_html(of, index=False), "notes": [
+                           "From the committed references' metadata; steady-state runs."]})
+    blocks += _verdict(g, cylinder, metrics)
+    figs = (_fig_vectors(g, cylinder, out_dir, tag) + _fig_maps(g, refs, cylinder, out_dir, tag)
+            + _fig_lines(g, refs, cylinder, int(round(re)), out_dir, tag)
+            + _fig_err(g, refs, cylinder, out_dir, tag) + _fig_history(g, out_dir, tag))
+    return {"id": tag, "title": name, "blocks": blocks + figs}
+
+
+def build(suite: dict, records: list[dict], gates: list[dict], out_dir):
+    from pathlib import Path
+
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    clear_figures(out_dir)
+    df = A.records_frame(records)
+    sections = []
+    if df.empty:
+        sections.append({"id": "results", "title": "Results", "blocks": [
+            {"type": "missing", "text": "No successful records."}]})
+    else:
+        if "cylinder" not in df:
+            df["cylinder"] = False
+        for (cyl, re), g in df.groupby(["cylinder", "re"]):
+            sections.append(_flow_section(g, bool(cyl), float(re), out_dir))
+    return write_page(out_dir, suite, records, gates, sections)
