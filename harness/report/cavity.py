@@ -325,7 +325,17 @@ def _fig_history(g, out_dir, tag):
 
 
 # ---------------------------------------------------------------- page
-def _flow_section(g, cylinder, re, out_dir):
+def _failed_text(failed) -> str:
+    """One sentence naming the cases of this flow that did not finish, and why."""
+    if not failed:
+        return ""
+    parts = [f"{r.get('model')} at n = {r.get('n')} ({r.get('error', 'no reason recorded')})"
+             for r in sorted(failed, key=lambda r: (str(r.get("model")), r.get("n") or 0))]
+    return ("Did not finish, so absent from the tables, figures and ranking: "
+            + "; ".join(parts) + ".")
+
+
+def _flow_section(g, cylinder, re, out_dir, failed=()):
     name = ("Cavity with a cylinder" if cylinder else "Lid-driven cavity") + f", Re = {re:g}"
     tag = slug(name)
     refs = _openfoam_refs(cylinder, int(round(re)))
@@ -368,6 +378,8 @@ def _flow_section(g, cylinder, re, out_dir):
                        "html": table_html(of, index=False), "notes": [
                            "From the committed references' metadata; steady-state runs."]})
     blocks += _verdict(g, cylinder, metrics)
+    if failed:
+        blocks.append({"type": "verdict", "text": _failed_text(failed)})
     figs = (_fig_vectors(g, cylinder, out_dir, tag) + _fig_maps(g, refs, cylinder, out_dir, tag)
             + _fig_lines(g, refs, cylinder, int(round(re)), out_dir, tag)
             + _fig_err(g, refs, cylinder, out_dir, tag) + _fig_history(g, out_dir, tag))
@@ -389,5 +401,7 @@ def build(suite: dict, records: list[dict], gates: list[dict], out_dir):
         if "cylinder" not in df:
             df["cylinder"] = False
         for (cyl, re), g in df.groupby(["cylinder", "re"]):
-            sections.append(_flow_section(g, bool(cyl), float(re), out_dir))
+            failed = [r for r in records if r.get("status") != "ok"
+                      and bool(r.get("cylinder", False)) == bool(cyl) and r.get("re") == re]
+            sections.append(_flow_section(g, bool(cyl), float(re), out_dir, failed))
     return write_page(out_dir, suite, records, gates, sections)
