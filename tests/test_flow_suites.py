@@ -30,3 +30,12 @@ def test_quick_flow_suite_gates_pass(name, tmp_path):
         assert str(html_escape(r["name"])) in text  # escaped as Jinja does
     for png in html.parent.glob("*.png"):
         assert png.stat().st_size > 1000
+    if suite.kind == "cavity":
+        # the verdict names the model the records rank first, and every figure of Section 5
+        df = records_frame(records)
+        key = "err_u_min_of" if df["cylinder"].any() else "err_u_min"
+        finest = df[df["n"] == df["n"].max()]
+        best = finest.loc[finest[key].idxmin(), "model"]
+        assert f"best model by Err(u_min) is {best}" in text
+        for fig in ("vectors", "maps", "lines", "err", "history"):
+            assert list(html.parent.glob(f"fig_{fig}_*.png")), fig

@@ -325,6 +325,21 @@ def _fig_history(g, out_dir, tag):
 
 
 # ---------------------------------------------------------------- page
+def _hugging_note(ns) -> str:
+    """The lattice does not conform to the circle: how many fluid particles start
+    within 1e-3 of it at each n (they are the ones the safeguard keeps mirroring)."""
+    from ..cases.cavity import CYLINDER, cavity_layout
+
+    counts = []
+    for n in ns:
+        pos, _, wall = cavity_layout(int(n), cylinder=True)
+        gap = np.hypot(pos[~wall, 0] - CYLINDER[0], pos[~wall, 1] - CYLINDER[1]) - CYLINDER[2]
+        counts.append(f"{int((gap < 1e-3).sum())} at n = {int(n)}")
+    return (" With the cylinder the lattice does not conform to the circle; fluid particles "
+            "that start within 1e-3 of it (" + ", ".join(counts) + ") are mirrored back by "
+            "fractions of that gap on most steps, which is where large counts come from.")
+
+
 def _failed_text(failed) -> str:
     """One sentence naming the cases of this flow that did not finish, and why."""
     if not failed:
@@ -353,7 +368,8 @@ def _flow_section(g, cylinder, re, out_dir, failed=()):
                            "Err and RMS deviations in units of U0; Ghia's wall points and "
                            "flagged misprints are left out. " + ref_note,
                            "Wall reflections: fluid particles mirrored back across a wall "
-                           "line by the kinematic safeguard (see harness.cases.cavity).",
+                           "line by the kinematic safeguard (see harness.cases.cavity)."
+                           + (_hugging_note(sorted(g["n"].unique())) if cylinder else ""),
                            "Wall times are of one process; cases ran two at a time on a "
                            "2-core machine, so they are comparable within a suite only "
                            "roughly."]})
