@@ -183,3 +183,17 @@ def test_probe_interpolates_a_linear_field():
     pts = np.array([[0.5, 0.5], [0.31, 0.72]])
     got = s.probe(pts)
     assert np.allclose(got, np.stack([pts[:, 0], 2 * pts[:, 1]], 1), atol=2e-3)
+
+
+def test_pressure_solver_names_an_isolated_particle():
+    """A fluid particle with no neighbours gives an empty PPE row: reported, not divided by."""
+    import scipy.sparse as sp
+
+    a = sp.csr_matrix(np.array([[2.0, -1.0, 0.0], [-1.0, 2.0, 0.0], [0.0, 0.0, 0.0]]))
+    solver = ppe.PressureSolver()
+    x, ok = solver.solve(a, np.array([1.0, 0.0, 0.0]), np.zeros(3), 0)
+    assert not ok
+    assert "1 fluid particle(s) without neighbours" in solver.last_reason
+    x, ok = solver.solve(a[:2, :2], np.array([1.0, 0.0]), np.zeros(2), 0)
+    assert ok and solver.last_reason == ""
+    assert np.allclose(a[:2, :2] @ x, [1.0, 0.0], atol=1e-7)

@@ -122,10 +122,18 @@ class PressureSolver:
         self._size = None
         self.last_iterations = 0
         self.last_residual = 0.0
+        self.last_reason = ""
 
     def solve(self, a, rhs, x0, step, singular=False):
         import pyamg
 
+        self.last_reason = ""
+        empty = int((a.diagonal() <= 0).sum())
+        if empty:
+            # a fluid particle that lost every neighbour: the system is singular
+            self.last_iterations, self.last_residual = 0, float("nan")
+            self.last_reason = f"{empty} fluid particle(s) without neighbours"
+            return np.asarray(x0, dtype=float), False
         if singular:
             rhs = rhs - rhs.mean()
             a = a + sp.identity(a.shape[0], format="csr") * (1e-10 * a.diagonal().mean())

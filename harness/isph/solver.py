@@ -188,9 +188,11 @@ class Solver:
                                              singular=not st.is_wall.any())
         tm["ppe_solve"] += time.perf_counter() - t0
         if not ok or not np.isfinite(p_f).all():
+            ps = self.pressure_solver
+            why = f": {ps.last_reason}" if ps.last_reason else ""
             raise SolverDiverged(
-                f"PPE did not converge (residual {self.pressure_solver.last_residual:.2e} "
-                f"after {self.pressure_solver.last_iterations} iterations)", st.step, st.t)
+                f"PPE did not converge (residual {ps.last_residual:.2e} "
+                f"after {ps.last_iterations} iterations){why}", st.step, st.t)
 
         t0 = time.perf_counter()
         pressure[rows] = p_f

@@ -41,12 +41,17 @@ PAPER = {
     False: ("The paper (Section 5.1, Figures 9-10): the four models are similar on the "
             "centre lines, VISC-04 agrees best with Ghia where the profiles bend most, "
             "and VISC-04 has the smallest Err(u_min) at every resolution; every model's "
-            "Err falls with particle number (dx = 0.005 in Figure 9)."),
+            "Err falls with particle number (dx = 0.005 in Figure 9). Figures 9 and 10 are "
+            "plots without tabulated values, so its conclusions, not its numbers, are set "
+            "beside ours. It uses dt = 0.001; we use the CFL step (suite cavity_dt shows "
+            "what that changes)."),
     True: ("The paper (Section 5.2, Figures 13-14): the models are similar except in the "
            "enlarged portions, where VISC-04 is closest to OpenFOAM; VISC-04 has the "
            "smallest Err(u_min) against OpenFOAM, and every model's Err falls with "
-           "particle number."),
+           "particle number. Figures 13 and 14 are plots without tabulated values."),
 }
+#: case parameters besides model and n that split the records into sections
+VARIANTS = ("dt", "t_end", "h_factor", "kernel", "shift_a", "steady_tol")
 PEER_RE100 = ("Peer to beat at Re = 100 (PySPH's cavity example, transport-velocity WCSPH, "
               "t = 10, measured on this machine): 50^2 |u_min - (-0.21090)| = 0.009, RMS "
               "0.0137, 164 s; 100^2 0.0013, 0.0064, 1207 s.")
@@ -96,8 +101,16 @@ def _metric_table(g, metrics):
     return table
 
 
+def _rank_n(g) -> int:
+    """The finest n at which every model with a result has one (a ranking over a
+    half-finished resolution would compare different sets of models)."""
+    models = set(g["model"])
+    full = [n for n in sorted(g["n"].unique()) if set(g[g["n"] == n]["model"]) == models]
+    return int(full[-1] if full else g["n"].max())
+
+
 def _ranking(g, metric):
-    finest = g[g["n"] == g["n"].max()].dropna(subset=[metric]).sort_values(metric)
+    finest = g[g["n"] == _rank_n(g)].dropna(subset=[metric]).sort_values(metric)
     return list(finest.itertuples())
 
 
@@ -106,13 +119,14 @@ def _verdict(g, cylinder, metrics) -> list[dict]:
     key, label = metrics[0]
     if key not in g:
         return blocks
-    n_max = int(g["n"].max())
+    n_max = _rank_n(g)
     rank = _ranking(g, key)
     if not rank:
         return blocks
     best = rank[0].model
     order = " < ".join(f"{r.model} ({getattr(r, key):.4f})" for r in rank)
-    text = f"At the finest resolution run (n = {n_max}, dx = {1 / n_max:g}), by {label}: {order}."
+    text = (f"At the finest resolution with every model's result (n = {n_max}, "
+            f"dx = {1 / n_max:g}), by {label}: {order}.")
     rms = metrics[1][0]
     if rms in g:
         r2 = _ranking(g, rms)
@@ -350,8 +364,11 @@ def _failed_text(failed) -> str:
             + "; ".join(parts) + ".")
 
 
-def _flow_section(g, cylinder, re, out_dir, failed=()):
+def _flow_section(g, cylinder, re, out_dir, failed=(), extra=None):
     name = ("Cavity with a cylinder" if cylinder else "Lid-driven cavity") + f", Re = {re:g}"
+    for k, v in (extra or {}).items():
+        shown = f"{v:g}" if isinstance(v, (int, float)) else str(v)
+        name += f", {k} = {shown}" + (" (CFL step)" if k == "dt" and v == 0 else "")
     tag = slug(name)
     refs = _openfoam_refs(cylinder, int(round(re)))
     metrics = OF_METRICS if cylinder else GHIA_METRICS + OF_METRICS
@@ -416,8 +433,13 @@ def build(suite: dict, records: list[dict], gates: list[dict], out_dir):
     else:
         if "cylinder" not in df:
             df["cylinder"] = False
-        for (cyl, re), g in df.groupby(["cylinder", "re"]):
+        # parameters other than model and n that vary get a section each
+        variants = [c for c in VARIANTS if c in df and df[c].nunique() > 1]
+        for key, g in df.groupby(["cylinder", "re"] + variants):
+            cyl, re, *vals = key
+            extra = dict(zip(variants, vals))
             failed = [r for r in records if r.get("status") != "ok"
-                      and bool(r.get("cylinder", False)) == bool(cyl) and r.get("re") == re]
-            sections.append(_flow_section(g, bool(cyl), float(re), out_dir, failed))
+                      and bool(r.get("cylinder", False)) == bool(cyl) and r.get("re") == re
+                      and all(r.get(k) == v for k, v in extra.items())]
+            sections.append(_flow_section(g, bool(cyl), float(re), out_dir, failed, extra))
     return write_page(out_dir, suite, records, gates, sections)
