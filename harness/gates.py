@@ -15,7 +15,7 @@ Each gate type takes a ``metric`` (a record column) and a ``where`` filter
   with n.
 
 A gate with no matching records fails (a gate that cannot see anything
-must not pass).
+must not pass), and so does one where a matching record lacks the metric.
 """
 from __future__ import annotations
 
@@ -86,6 +86,11 @@ def evaluate(gate, df: pd.DataFrame) -> dict:
     result = {"name": gate.name, "type": gate.type, "why": gate.why}
     if df.empty or metric not in df:
         return {**result, "passed": False, "detail": "no records match this gate"}
+    missing = int(df[metric].isna().sum())
+    if missing:
+        # a selected case without the value (e.g. no reference to compare with)
+        return {**result, "passed": False,
+                "detail": f"{missing} of {len(df)} matching records have no {metric}"}
     if gate.type in ("order_min", "decreasing"):
         parts, ok = [], True
         for label, g in _groups(df, p.get("by", ["model", "layout"])):

@@ -308,8 +308,19 @@ def run_suite(suite, store: Store, *, jobs: int = 1, force: bool = False,
 
 
 def suite_records(suite, store: Store) -> list[dict]:
-    """The stored records of the suite's current cases (stale ones ignored)."""
-    return store.records(suite.name, ids=suite.ids())
+    """The stored records of the suite's current cases (stale ones ignored).
+
+    A case kind with a ``rescore(record)`` (the cavity) recomputes its
+    comparisons with reference data here, so that every record read is
+    compared with the same, current references, whatever was committed when
+    the case ran."""
+    from .cases import KINDS
+
+    records = store.records(suite.name, ids=suite.ids())
+    rescore = getattr(KINDS.get(suite.kind), "rescore", None)
+    if rescore is None:
+        return records
+    return [rescore(r) if r.get("status") == "ok" else r for r in records]
 
 
 def suite_meta(suite) -> dict:

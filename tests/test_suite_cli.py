@@ -182,3 +182,14 @@ def test_best_max_gate_takes_the_best_row(tmp_path):
     assert res[0]["passed"] and "VISC-03" in res[0]["detail"]
     rows[1]["err_eq21"] = 0.9
     assert not evaluate_all(s.gates, records_frame(rows))[0]["passed"]
+
+
+def test_gate_fails_when_a_matching_record_lacks_the_metric(tmp_path):
+    """A missing value (e.g. no reference to compare with) must not be skipped silently."""
+    text = TINY.replace('type = "less_than"', 'type = "best_max"').replace(
+        'a = { model = "VISC-03" }\nb = { model = "VISC-01" }', "max = 0.5")
+    s = load_suite(write(tmp_path, text))
+    rows = [{"model": m, "n": 10, "dim": 2, "layout": "disordered", "err_eq21": e,
+             "status": "ok"} for m, e in (("VISC-01", 0.1), ("VISC-03", None))]
+    res = evaluate_all(s.gates, records_frame(rows))
+    assert not res[0]["passed"] and "1 of 2 matching records have no err_eq21" in res[0]["detail"]

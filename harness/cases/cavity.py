@@ -144,11 +144,20 @@ class CavityCase:
                 "series_t": thin(solver.state.series["t"]),
                 "series_ke": thin(solver.state.series["kinetic_energy"])}
 
+    @staticmethod
+    def rescore(record: dict) -> dict:
+        """The record with its reference comparisons recomputed from its stored profiles
+        against the references committed now (one reference for every record read)."""
+        if "line_u" not in record:
+            return record
+        return {**record, **compare_references(record, re=record["re"],
+                                               cylinder=bool(record.get("cylinder")))}
+
     def _probe(self, solver, x, y):
         """Fluid velocity at (x, y); NaN inside the cylinder (not fluid there)."""
         vel = solver.probe(np.stack([x, y], 1))
         if self.cylinder:
-            vel[np.hypot(x - CYLINDER[0], y - CYLINDER[1]) < CYLINDER[2]] = np.nan
+            vel[np.hypot(x - CYLINDER[0], y - CYLINDER[1]) <= CYLINDER[2]] = np.nan
         return vel
 
     def _sample(self, solver) -> dict:
@@ -165,23 +174,59 @@ class CavityCase:
         mag = np.linalg.norm(self._probe(solver, gx.ravel(), gy.ravel()), axis=1)
         out["grid"] = g.tolist()
         out["speed_grid"] = _nan_to_none(mag.reshape(gx.shape))
-        if int(self.re) in GHIA_RE and not self.cylinder:
-            for comp, line, coord in (("u", line_u, ys), ("v", line_v, ys)):
-                ref = ghia_profile(comp, int(self.re))
-                ref = ref[(ref["coord"] > 0) & (ref["coord"] < 1)]
-                ours = np.interp(ref["coord"], coord[np.isfinite(line)], line[np.isfinite(line)])
-                dev = ours - ref["value"].to_numpy()
-                out[f"ghia_{comp}_rms"] = float(np.sqrt(np.mean(dev**2)))
-                out[f"ghia_{comp}_max"] = float(np.abs(dev).max())
-                out[f"ghia_{comp}_points"] = int(len(ref))
-            ref_u = ghia_profile("u", int(self.re))
-            out["ghia_u_min"] = float(ref_u["value"].min())
-            out["err_u_min"] = abs(out["u_min"] - out["ghia_u_min"])
-        ref = finest_reference("cylinder" if self.cylinder else "cavity", int(round(self.re)))
-        if ref is not None and ref.spec.re == self.re:
-            out.update(openfoam_deviation(ref, ys, line_u, ys, line_v, g, mag.reshape(gx.shape)))
+        out.update(compare_references(out, re=self.re, cylinder=self.cylinder))
         out["particles"] = _snapshot(solver)
         return out
+
+
+def _floats(values):
+    return np.array([np.nan if v is None else v for v in values], dtype=float)
+
+
+#: OpenFOAM comparisons leave out points closer than this to a wall or the body
+#: (L = 1): there the fluid-only Shepard interpolation is one-sided.  One gap for
+#: every resolution, so that errors at different n are over the same points; it
+#: is the kernel support (2h, h = 1.3 dx) at dx = 0.019.
+WALL_GAP = 0.05
+
+
+def compare_references(rec: dict, *, re: float, cylinder: bool,
+                       wall_gap: float = WALL_GAP) -> dict:
+    """Deviations of a sampled result (``line_*``, ``grid``, ``speed_grid``) from Ghia
+    et al. and from the finest committed OpenFOAM reference of this flow.
+
+    Ghia (cavity only; interior points, flagged misprints skipped, our line
+    interpolated linearly): ``ghia_u_rms``/``_max``, ``ghia_v_rms``/``_max``;
+    ``err_u_min = |u_min - min(Ghia)|`` (Figure 10's Err, u_min the parabola
+    vertex of our line); ``err_u_min_ghia_points``: our line's minimum over
+    Ghia's points against Ghia's -- like with like for a table of point values
+    (the converged continuous minimum at Re = 100 lies 0.003 below Ghia's).
+    OpenFOAM: :func:`harness.openfoam.metrics.openfoam_deviation`, leaving out
+    the points within ``wall_gap`` of a wall or the body (:data:`WALL_GAP`).
+    """
+    out = {}
+    ys, line_u = _floats(rec["line_y"]), _floats(rec["line_u"])
+    xs, line_v = _floats(rec["line_x"]), _floats(rec["line_v"])
+    if int(re) in GHIA_RE and not cylinder:
+        for comp, line, coord in (("u", line_u, ys), ("v", line_v, xs)):
+            ref = ghia_profile(comp, int(re))
+            ref = ref[(ref["coord"] > 0) & (ref["coord"] < 1)]
+            ok = np.isfinite(line)
+            ours = np.interp(ref["coord"], coord[ok], line[ok])
+            dev = ours - ref["value"].to_numpy()
+            out[f"ghia_{comp}_rms"] = float(np.sqrt(np.mean(dev**2)))
+            out[f"ghia_{comp}_max"] = float(np.abs(dev).max())
+            out[f"ghia_{comp}_points"] = int(len(ref))
+            if comp == "u":
+                out["err_u_min_ghia_points"] = abs(float(ours.min()) - float(ref["value"].min()))
+        out["ghia_u_min"] = float(ghia_profile("u", int(re))["value"].min())
+        out["err_u_min"] = abs(extremum(ys, line_u, "min")[0] - out["ghia_u_min"])
+    ref = finest_reference("cylinder" if cylinder else "cavity", int(round(re)))
+    if ref is not None and ref.spec.re == re:
+        out.update(openfoam_deviation(ref, ys, line_u, xs, line_v, _floats(rec["grid"]),
+                                      np.array([_floats(r) for r in rec["speed_grid"]]),
+                                      wall_gap=wall_gap))
+    return out
 
 
 def _snapshot(solver, most=1600):

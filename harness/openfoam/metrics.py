@@ -111,34 +111,44 @@ def finest_reference(geometry: str, re: int, root=None):
     return load_reference(specs[-1].case_id, root) if specs else None
 
 
-def _outside_body(x, y, geometry):
+def _wall_distance(x, y, geometry):
+    """Distance from (x, y) to the nearest wall of the unit square or the cylinder
+    (negative inside the cylinder)."""
     from .spec import CYLINDER_CENTRE, CYLINDER_RADIUS
 
-    if geometry != "cylinder":
-        return np.ones(np.shape(x), dtype=bool)
-    return np.hypot(np.asarray(x) - CYLINDER_CENTRE[0],
-                    np.asarray(y) - CYLINDER_CENTRE[1]) > CYLINDER_RADIUS
+    x, y = np.asarray(x, float), np.asarray(y, float)
+    d = np.minimum.reduce([x, 1 - x, y, 1 - y])
+    if geometry == "cylinder":
+        d = np.minimum(d, np.hypot(x - CYLINDER_CENTRE[0], y - CYLINDER_CENTRE[1])
+                       - CYLINDER_RADIUS)
+    return d
 
 
-def openfoam_deviation(ref, line_y, line_u, line_x, line_v, grid, speed) -> dict:
+def openfoam_deviation(ref, line_y, line_u, line_x, line_v, grid, speed,
+                       wall_gap=0.0) -> dict:
     """How far a sampled SPH result is from an OpenFOAM reference (Figs 8-10, 12-14).
 
     ``line_u`` is u(0.5, line_y), ``line_v`` is v(line_x, 0.5), ``speed`` |u|
     on the ``grid`` x ``grid`` points (indexed [y, x]); NaN where not sampled.
-    The reference's lines are interpolated linearly (its samples are 200 to a
-    side, finer than any SPH spacing here) at our interior points outside the
-    body; the wall points are boundary conditions and left out.
+    Only points further than ``wall_gap`` from every wall and the body are
+    compared (the caller passes the kernel support: closer, a fluid-only
+    Shepard interpolation is one-sided and biased toward the interior, which is
+    a property of the sampling, not of the viscosity model).  The reference's
+    lines (200 points a side) are interpolated linearly; its 101 x 101 grid is
+    read at our points directly when they coincide, else interpolated linearly.
 
     * ``of_u_rms`` / ``of_u_max``, ``of_v_rms`` / ``of_v_max``: RMS and max of
       |ours - OpenFOAM| along the two centre lines (units of U0);
     * ``of_speed_rms`` / ``of_speed_max``: the same for |u| on the grid;
     * ``of_u_min`` and ``err_u_min_of = |u_min - of_u_min|``: the minimum of
-      u(0.5, y) (parabola vertex, as for the reference) -- Figure 14's Err.
+      u(0.5, y) (parabola vertex, as for the reference; points inside the body
+      left out) -- Figure 14's Err;
+    * ``openfoam_ref``, ``of_wall_gap``: the reference used and the gap.
     """
     from scipy.interpolate import RegularGridInterpolator
 
     geometry = ref.spec.geometry
-    out = {"openfoam_ref": ref.case_id}
+    out = {"openfoam_ref": ref.case_id, "of_wall_gap": float(wall_gap)}
     for comp, name, coord, ours in (("u", "x=0.5", line_y, line_u),
                                     ("v", "y=0.5", line_x, line_v)):
         c_ref, u_ref, v_ref = line(ref.profiles, name)
@@ -147,29 +157,35 @@ def openfoam_deviation(ref, line_y, line_u, line_x, line_v, grid, speed) -> dict
         c = np.asarray(coord, float)
         f = np.asarray(ours, float)
         px, py = (np.full_like(c, 0.5), c) if comp == "u" else (c, np.full_like(c, 0.5))
-        use = np.isfinite(f) & (c > 0) & (c < 1) & _outside_body(px, py, geometry)
-        # the reference's line has a gap at the body: no interpolation across it
-        ref_at = np.interp(c[use], c_ref[ok_ref], f_ref[ok_ref])
-        gap = _outside_body(*((np.full(use.sum(), 0.5), c[use]) if comp == "u"
-                              else (c[use], np.full(use.sum(), 0.5))), geometry)
-        dev = np.abs(f[use][gap] - ref_at[gap])
-        out[f"of_{comp}_rms"] = float(np.sqrt(np.mean(dev**2)))
-        out[f"of_{comp}_max"] = float(dev.max())
+        use = np.isfinite(f) & (_wall_distance(px, py, geometry) > wall_gap)
+        # the reference's samples are two segments when the line crosses the body;
+        # every point kept here is outside the body, so no interpolation spans it
+        dev = np.abs(f[use] - np.interp(c[use], c_ref[ok_ref], f_ref[ok_ref]))
+        out[f"of_{comp}_rms"] = float(np.sqrt(np.mean(dev**2))) if dev.size else float("nan")
+        out[f"of_{comp}_max"] = float(dev.max()) if dev.size else float("nan")
         out[f"of_{comp}_points"] = int(dev.size)
     g = np.asarray(grid, float)
     gx, gy = np.meshgrid(g, g, indexing="xy")
-    interp = RegularGridInterpolator((ref.grid["y"], ref.grid["x"]),
-                                     ref.grid["umag"].astype(float), bounds_error=False)
-    ref_speed = interp(np.stack([gy.ravel(), gx.ravel()], 1)).reshape(gx.shape)
+    rx, ry = np.asarray(ref.grid["x"], float), np.asarray(ref.grid["y"], float)
+    umag = ref.grid["umag"].astype(float)
+    step = (len(rx) - 1) // max(len(g) - 1, 1)
+    if step >= 1 and len(rx) == step * (len(g) - 1) + 1 and np.allclose(rx[::step], g) \
+            and np.allclose(ry[::step], g):
+        ref_speed = umag[::step, ::step]
+    else:
+        interp = RegularGridInterpolator((ry, rx), umag, bounds_error=False)
+        ref_speed = interp(np.stack([gy.ravel(), gx.ravel()], 1)).reshape(gx.shape)
     s = np.asarray(speed, float)
-    both = np.isfinite(s) & np.isfinite(ref_speed) & _outside_body(gx, gy, geometry)
+    both = np.isfinite(s) & np.isfinite(ref_speed) & (_wall_distance(gx, gy, geometry)
+                                                       > wall_gap)
     dev = np.abs(s[both] - ref_speed[both])
-    out["of_speed_rms"] = float(np.sqrt(np.mean(dev**2)))
-    out["of_speed_max"] = float(dev.max())
+    out["of_speed_rms"] = float(np.sqrt(np.mean(dev**2))) if dev.size else float("nan")
+    out["of_speed_max"] = float(dev.max()) if dev.size else float("nan")
+    out["of_speed_points"] = int(dev.size)
     y_ref, u_ref, _ = line(ref.profiles, "x=0.5")
     out["of_u_min"] = extremum(y_ref, u_ref, "min")[0]
     y = np.asarray(line_y, float)
     u = np.asarray(line_u, float)
-    keep = np.isfinite(u) & _outside_body(np.full_like(y, 0.5), y, geometry)
+    keep = np.isfinite(u) & (_wall_distance(np.full_like(y, 0.5), y, geometry) > 0)
     out["err_u_min_of"] = abs(extremum(y[keep], u[keep], "min")[0] - out["of_u_min"])
     return out

@@ -24,11 +24,15 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
+import dataclasses  # noqa: E402
+
 from .. import analysis as A  # noqa: E402
+from ..cases.cavity import CavityCase  # noqa: E402
 from .common import clear_figures, figure_block, slug, table_html, write_page  # noqa: E402
 from .figures import _models, model_style  # noqa: E402
 
 GHIA_METRICS = [("err_u_min", "Err = |u_min - u_min,Ghia|"),
+                ("err_u_min_ghia_points", "Err over Ghia's points"),
                 ("ghia_u_rms", "RMS dev. from Ghia, u(0.5, y)"),
                 ("ghia_v_rms", "RMS dev. from Ghia, v(x, 0.5)")]
 OF_METRICS = [("err_u_min_of", "Err = |u_min - u_min,OpenFOAM|"),
@@ -50,8 +54,9 @@ PAPER = {
            "smallest Err(u_min) against OpenFOAM, and every model's Err falls with "
            "particle number. Figures 13 and 14 are plots without tabulated values."),
 }
-#: case parameters besides model and n that split the records into sections
-VARIANTS = ("dt", "t_end", "h_factor", "kernel", "shift_a", "steady_tol")
+#: case parameters besides model, n and the flow that split the records into sections
+VARIANTS = tuple(f.name for f in dataclasses.fields(CavityCase)
+                 if f.name not in ("model", "n", "re", "cylinder"))
 PEER_RE100 = ("Peer to beat at Re = 100 (PySPH's cavity example, transport-velocity WCSPH, "
               "t = 10, measured on this machine): 50^2 |u_min - (-0.21090)| = 0.009, RMS "
               "0.0137, 164 s; 100^2 0.0013, 0.0064, 1207 s.")
@@ -101,37 +106,42 @@ def _metric_table(g, metrics):
     return table
 
 
-def _rank_n(g) -> int:
-    """The finest n at which every model with a result has one (a ranking over a
-    half-finished resolution would compare different sets of models)."""
-    models = set(g["model"])
-    full = [n for n in sorted(g["n"].unique()) if set(g[g["n"] == n]["model"]) == models]
-    return int(full[-1] if full else g["n"].max())
+def _rank_n(g, metric) -> tuple[int, bool]:
+    """The finest n among those where the most models have a value of ``metric``
+    (a ranking over a half-finished resolution would compare fewer models), and
+    whether every model with a value anywhere has one there."""
+    g = g.dropna(subset=[metric])
+    count = g.groupby("n")["model"].nunique()
+    n = max(count.index, key=lambda k: (count[k], k))   # most models, then finest
+    return int(n), bool(count[n] == g["model"].nunique())
 
 
-def _ranking(g, metric):
-    finest = g[g["n"] == _rank_n(g)].dropna(subset=[metric]).sort_values(metric)
+def _ranking(g, metric, n):
+    finest = g[g["n"] == n].dropna(subset=[metric]).sort_values(metric)
     return list(finest.itertuples())
 
 
-def _verdict(g, cylinder, metrics) -> list[dict]:
+def _verdict(g, cylinder, metrics, re=1000.0) -> list[dict]:
     blocks = []
     key, label = metrics[0]
     if key not in g:
         return blocks
-    n_max = _rank_n(g)
-    rank = _ranking(g, key)
+    if g[key].isna().all():
+        return blocks
+    n_max, complete = _rank_n(g, key)
+    rank = _ranking(g, key, n_max)
     if not rank:
         return blocks
     best = rank[0].model
     order = " < ".join(f"{r.model} ({getattr(r, key):.4f})" for r in rank)
-    text = (f"At the finest resolution with every model's result (n = {n_max}, "
-            f"dx = {1 / n_max:g}), by {label}: {order}.")
-    rms = metrics[1][0]
+    where = ("the finest resolution with every model's result" if complete
+             else "the finest resolution with the most models' results")
+    text = f"At {where} (n = {n_max}, dx = {1 / n_max:g}), by {label}: {order}."
+    rms, rms_label = next(m for m in metrics if "rms" in m[0])
     if rms in g:
-        r2 = _ranking(g, rms)
+        r2 = _ranking(g, rms, n_max)
         if r2:
-            text += (f" By {metrics[1][1]}: " + " < ".join(
+            text += (f" By {rms_label}: " + " < ".join(
                 f"{r.model} ({getattr(r, rms):.4f})" for r in r2) + ".")
     dec = []
     for model, m in g.groupby("model"):
@@ -146,10 +156,20 @@ def _verdict(g, cylinder, metrics) -> list[dict]:
              f" The paper's finest case is dx = 0.005 (n = 200); the finest here is "
              f"dx = {1 / n_max:g}, so this verdict is at a coarser resolution than the "
              "paper's.")
+    close = ""
+    if len(rank) > 1:
+        first, second = getattr(rank[0], key), getattr(rank[1], key)
+        if second - first < 0.05 * second:
+            close = (f" {rank[0].model} and {rank[1].model} are within 5 % of each other "
+                     "here, so by this measure neither is clearly better.")
+    if re != 1000:
+        blocks.append({"type": "verdict", "text": f"Here the best model by Err(u_min) is "
+                       f"{best}.{close} The paper studies Re = 1000 only."})
+        return blocks
     blocks.append({"type": "text", "text": PAPER[cylinder]})
     blocks.append({"type": "verdict",
                    "text": f"Here the best model by Err(u_min) is {best}: this {agree} the "
-                           f"paper's conclusion (VISC-04).{scale}"})
+                           f"paper's conclusion (VISC-04).{close}{scale}"})
     return blocks
 
 
@@ -164,6 +184,8 @@ def _body(ax, cylinder):
 
 
 def _fig_vectors(g, cylinder, out_dir, tag):
+    if "particles" not in g:
+        return []
     model = "VISC-04" if "VISC-04" in set(g["model"]) else sorted(g["model"])[0]
     m = g[(g["model"] == model) & g["particles"].notna()].sort_values("n")
     if m.empty:
@@ -179,12 +201,12 @@ def _fig_vectors(g, cylinder, out_dir, tag):
         ax.set_title(f"{model}, N = {int(r['n_fluid'])} (dx = {1 / r['n']:g}), "
                      f"t = {r['t_final']:.0f}", fontsize=9)
     fig_no = "11b" if cylinder else "7"
-    shown = len(p["x"])
+    which = "coarsest and finest resolution" if len(rows) > 1 else "the one resolution run"
     return [figure_block(fig, out_dir, f"fig_vectors_{tag}", f"Particle vector plots "
                          f"(Figure {fig_no})",
                          f"Fluid particles (red) and their velocities (black) at the end of the "
-                         f"run, {model}, coarsest and finest resolution; at most {shown} "
-                         "particles are stored per case, evenly thinned.")]
+                         f"run, {model}, {which}; a record stores at most 1600 particles, "
+                         "evenly thinned.")]
 
 
 def _fig_maps(g, refs, cylinder, out_dir, tag):
@@ -194,6 +216,8 @@ def _fig_maps(g, refs, cylinder, out_dir, tag):
                refs[-1].grid["y"], refs[-1].grid["umag"])] if refs else []
     for model in models:
         r = finest[finest["model"] == model].iloc[0]
+        if not isinstance(r.get("speed_grid"), list):
+            continue
         s = np.array(r["speed_grid"], dtype=float)
         gr = np.array(r["grid"], dtype=float)
         panels.append((f"{model}, n = {int(r['n'])}", gr, gr, s))
@@ -286,12 +310,13 @@ def _fig_lines(g, refs, cylinder, re, out_dir, tag):
                          "model, with the finest OpenFOAM reference"
                          + (" and Ghia et al.'s points (flagged misprints left out)"
                             if ghia is not None else "")
-                         + "; bottom: enlarged where the profiles bend most.")]
+                         + ("; bottom: enlarged where the profiles bend most." if of else
+                            "; no OpenFOAM reference, so no enlarged panels."))]
 
 
 def _fig_err(g, refs, cylinder, out_dir, tag):
     key = "err_u_min_of" if cylinder else "err_u_min"
-    if key not in g:
+    if key not in g or g[key].isna().all():
         return []
     fig, ax = plt.subplots(figsize=(6.5, 4.5), layout="constrained")
     for model in _models(g["model"]):
@@ -410,7 +435,7 @@ def _flow_section(g, cylinder, re, out_dir, failed=(), extra=None):
         blocks.append({"type": "table", "title": "OpenFOAM (icoFoam) at its meshes",
                        "html": table_html(of, index=False), "notes": [
                            "From the committed references' metadata; steady-state runs."]})
-    blocks += _verdict(g, cylinder, metrics)
+    blocks += _verdict(g, cylinder, metrics, re)
     if failed:
         blocks.append({"type": "verdict", "text": _failed_text(failed)})
     figs = (_fig_vectors(g, cylinder, out_dir, tag) + _fig_maps(g, refs, cylinder, out_dir, tag)
@@ -434,8 +459,8 @@ def build(suite: dict, records: list[dict], gates: list[dict], out_dir):
         if "cylinder" not in df:
             df["cylinder"] = False
         # parameters other than model and n that vary get a section each
-        variants = [c for c in VARIANTS if c in df and df[c].nunique() > 1]
-        for key, g in df.groupby(["cylinder", "re"] + variants):
+        variants = [c for c in VARIANTS if c in df and df[c].nunique(dropna=False) > 1]
+        for key, g in df.groupby(["cylinder", "re"] + variants, dropna=False):
             cyl, re, *vals = key
             extra = dict(zip(variants, vals))
             failed = [r for r in records if r.get("status") != "ok"
