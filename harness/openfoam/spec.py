@@ -139,7 +139,7 @@ def parse_case_id(text: str) -> CaseSpec:
 #: The references the suites use (committed under reference/openfoam/).
 SUITE_CASES = tuple(
     [CaseSpec("cavity", re_, n) for re_ in (100, 400, 1000) for n in (32, 64, 128, 256)]
-    + [CaseSpec("cylinder", 1000, n) for n in (32, 64)]
+    + [CaseSpec("cylinder", 1000, n) for n in (32, 64, 128)]
     # at Co = 0.9 the Re = 100 4 x 64^2 O-grid diverged at t = 0.1 (Courant 10 in the
     # start-up transient); Co = 0.45 runs to the steady state
     + [CaseSpec("cylinder", 100, 32), CaseSpec("cylinder", 100, 64, courant=0.45)]
