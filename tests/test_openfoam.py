@@ -76,17 +76,17 @@ def test_cavity_profiles_shape(cid):
     assert np.nanmax(ref.grid["umag"]) <= 1.0 + 1e-6
 
 
-def test_cylinder_reference_has_hole_and_split_lines():
-    for cid in [c for c in SUITE_IDS if c.startswith("cylinder")]:
-        ref = _committed(cid)
-        g = ref.grid
-        X, Y = np.meshgrid(g["x"], g["y"])
-        r = np.hypot(X - 0.5, Y - 0.5)
-        assert np.isnan(g["umag"][r < 0.24]).all()
-        assert not np.isnan(g["umag"][r > 0.26]).any()
-        vert = ref.profiles[ref.profiles["line"] == "x=0.5"]
-        assert np.allclose(vert["x"], 0.5)
-        assert not ((vert["y"] > 0.2501) & (vert["y"] < 0.7499)).any()
+@pytest.mark.parametrize("cid", [c for c in SUITE_IDS if c.startswith("cylinder")])
+def test_cylinder_reference_has_hole_and_split_lines(cid):
+    ref = _committed(cid)
+    g = ref.grid
+    X, Y = np.meshgrid(g["x"], g["y"])
+    r = np.hypot(X - 0.5, Y - 0.5)
+    assert np.isnan(g["umag"][r < 0.24]).all()
+    assert not np.isnan(g["umag"][r > 0.26]).any()
+    vert = ref.profiles[ref.profiles["line"] == "x=0.5"]
+    assert np.allclose(vert["x"], 0.5)
+    assert not ((vert["y"] > 0.2501) & (vert["y"] < 0.7499)).any()
 
 
 def test_metrics_recomputed_match_metadata():
