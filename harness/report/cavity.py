@@ -435,6 +435,14 @@ def _flow_section(g, cylinder, re, out_dir, failed=(), extra=None):
         blocks.append({"type": "table", "title": "OpenFOAM (icoFoam) at its meshes",
                        "html": table_html(of, index=False), "notes": [
                            "From the committed references' metadata; steady-state runs."]})
+    if "steady_time" in g:
+        met = g["steady_time"].notna()
+        crit = g["steady_criterion"].dropna().iloc[0] if "steady_criterion" in g else ""
+        blocks.append({"type": "text", "text": (
+            f"Steady-state criterion ({crit}): met in {int(met.sum())} of {len(g)} cases "
+            f"by t_end = {g['t_end'].max():g}" + (
+                "; the records are the state at t_end, as in the paper (t = 40)."
+                if not met.all() else ".") )})
     blocks += _verdict(g, cylinder, metrics, re)
     if failed:
         blocks.append({"type": "verdict", "text": _failed_text(failed)})
