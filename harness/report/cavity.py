@@ -102,7 +102,7 @@ def _metric_table(g, metrics):
         return None
     table = pd.concat(cols, axis=1)
     nf = g.groupby("n")["n_fluid"].first()
-    table.insert(0, ("N fluid", ""), nf.reindex(table.index))
+    table.insert(0, ("N fluid", ""), nf.reindex(table.index).astype("Int64"))
     return table
 
 
