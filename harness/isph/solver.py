@@ -25,6 +25,8 @@ steps; :meth:`Solver.resume` continues from the last one.
 """
 from __future__ import annotations
 
+import functools
+
 import time
 from collections import defaultdict
 from pathlib import Path
@@ -45,6 +47,14 @@ PARALLEL_MIN = 20000
 
 SERIES = ("t", "kinetic_energy", "max_div", "density_error", "ppe_iterations",
           "ppe_residual", "max_speed", "reflections")
+
+
+@functools.lru_cache(maxsize=1)
+def _blas_controller():
+    """threadpoolctl's view of the loaded BLAS libraries (found once per process)."""
+    from threadpoolctl import ThreadpoolController
+
+    return ThreadpoolController()
 
 
 class SolverDiverged(RuntimeError):
@@ -146,7 +156,11 @@ class Solver:
         old = numba.get_num_threads()
         numba.set_num_threads(threads)
         try:
-            self._step()
+            # one BLAS thread: the parallel work is numba's; OpenBLAS threads beside it
+            # (or beside another process) spin, and a 40k-vector norm in pyamg's V-cycle
+            # took 10 ms instead of 20 us (PPE solve 0.93 s -> 0.21 s per step at 40k)
+            with _blas_controller().limit(limits=1, user_api="blas"):
+                self._step()
         finally:
             numba.set_num_threads(old)
 
