@@ -29,14 +29,13 @@ import numpy as np
 from .. import particles
 from ..openfoam.metrics import extremum, finest_reference, openfoam_deviation
 from ..openfoam.spec import CYLINDER_CENTRE, CYLINDER_RADIUS
-from ..reference import ghia_profile
+from ..reference import GHIA_RE, ghia_profile
 from .base import require
 from .isph_common import config_for, initial_state, run_solver, solver_metrics, thin, \
     validate_common
 
 LAYERS = 4
 CYLINDER = (*CYLINDER_CENTRE, CYLINDER_RADIUS)
-GHIA_RE = (100, 400, 1000, 3200, 5000, 7500, 10000)
 
 
 def cavity_layout(n, cylinder=False):

@@ -26,7 +26,6 @@ steps; :meth:`Solver.resume` continues from the last one.
 from __future__ import annotations
 
 import functools
-
 import time
 from collections import defaultdict
 from pathlib import Path

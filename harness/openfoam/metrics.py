@@ -101,13 +101,21 @@ def profile_metrics(profiles: pd.DataFrame, re: int, geometry: str = "cavity") -
     return out
 
 
+def committed_specs(geometry: str, re: int, root=None) -> list:
+    """The suite cases of this geometry and Re that have a committed reference,
+    coarse to fine."""
+    from .spec import SUITE_CASES
+    from .store import has_reference
+
+    return sorted((s for s in SUITE_CASES if s.geometry == geometry and s.re == re
+                   and has_reference(s.case_id, root)), key=lambda s: s.cells)
+
+
 def finest_reference(geometry: str, re: int, root=None):
     """The committed reference of this geometry and Re with the most cells, or None."""
-    from .spec import SUITE_CASES
-    from .store import has_reference, load_reference
+    from .store import load_reference
 
-    specs = sorted((s for s in SUITE_CASES if s.geometry == geometry and s.re == re
-                    and has_reference(s.case_id, root)), key=lambda s: s.cells)
+    specs = committed_specs(geometry, re, root)
     return load_reference(specs[-1].case_id, root) if specs else None
 
 

@@ -28,7 +28,8 @@ import dataclasses  # noqa: E402
 
 from .. import analysis as A  # noqa: E402
 from ..cases.cavity import CavityCase  # noqa: E402
-from .common import clear_figures, figure_block, slug, table_html, write_page  # noqa: E402
+from .common import (  # noqa: E402
+    clear_figures, figure_block, orders_block, slug, table_html, write_page)
 from .figures import _models, model_style  # noqa: E402
 
 GHIA_METRICS = [("err_u_min", "Err = |u_min - u_min,Ghia|"),
@@ -65,12 +66,11 @@ PEER_RE100 = ("Peer to beat at Re = 100 (PySPH's cavity example, transport-veloc
 # ---------------------------------------------------------------- OpenFOAM side
 def _openfoam_refs(cylinder: bool, re: int) -> list:
     """Committed OpenFOAM references of this flow, coarse to fine."""
-    from ..openfoam.spec import SUITE_CASES
-    from ..openfoam.store import has_reference, load_reference
+    from ..openfoam.metrics import committed_specs
+    from ..openfoam.store import load_reference
 
-    geo = "cylinder" if cylinder else "cavity"
-    return [load_reference(s.case_id) for s in sorted(SUITE_CASES, key=lambda s: s.cells)
-            if s.geometry == geo and s.re == re and has_reference(s.case_id)]
+    return [load_reference(s.case_id)
+            for s in committed_specs("cylinder" if cylinder else "cavity", re)]
 
 
 def _openfoam_errors(refs, cylinder: bool) -> pd.DataFrame:
@@ -415,21 +415,9 @@ def _flow_section(g, cylinder, re, out_dir, failed=(), extra=None):
                            "Wall times are of one process; cases ran two at a time on a "
                            "2-core machine, so they are comparable within a suite only "
                            "roughly."]})
-    rows = []
-    for metric, label in metrics:
-        if metric not in g:
-            continue
-        for model, m in g.groupby("model"):
-            m = m.sort_values("n").dropna(subset=[metric])
-            if m["n"].nunique() >= 2:
-                rows.append({"quantity": label, "model": model,
-                             "order in dx": A.fit_order(m["n"], m[metric]),
-                             "n range": f"{m['n'].min()}-{m['n'].max()}"})
-    if rows:
-        blocks.append({"type": "table", "title": "Convergence orders",
-                       "html": table_html(pd.DataFrame(rows), index=False,
-                                          fixed=["order in dx"]),
-                       "notes": ["Least-squares slope of log(error) against log(n)."]})
+    orders = orders_block(g, metrics, "Convergence orders")
+    if orders:
+        blocks.append(orders)
     of = _openfoam_errors(refs, cylinder)
     if not of.empty:
         blocks.append({"type": "table", "title": "OpenFOAM (icoFoam) at its meshes",

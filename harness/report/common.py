@@ -160,6 +160,28 @@ def slug(text: str) -> str:
     return re.sub(r"[^a-z0-9]+", "_", text.lower()).strip("_")
 
 
+def orders_block(g: pd.DataFrame, metrics, title: str) -> dict | None:
+    """Table block of each model's convergence order in dx for each (metric, label),
+    over the resolutions where the metric has a value; None when no model has two."""
+    from ..analysis import fit_order
+
+    rows = []
+    for metric, label in metrics:
+        if metric not in g:
+            continue
+        for model, m in g.groupby("model"):
+            m = m.sort_values("n").dropna(subset=[metric])
+            if m["n"].nunique() >= 2:
+                rows.append({"quantity": label, "model": model,
+                             "order in dx": fit_order(m["n"], m[metric]),
+                             "n range": f"{m['n'].min()}-{m['n'].max()}"})
+    if not rows:
+        return None
+    return {"type": "table", "title": title,
+            "html": table_html(pd.DataFrame(rows), index=False, fixed=["order in dx"]),
+            "notes": ["Least-squares slope of log(error) against log(n)."]}
+
+
 def clear_figures(out_dir: Path) -> None:
     """Remove the ``fig*.png`` files of a previous build, so none is left stale."""
     for f in Path(out_dir).glob("fig*.png"):

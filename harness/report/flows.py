@@ -16,7 +16,8 @@ import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
 from .. import analysis as A  # noqa: E402
-from .common import clear_figures, figure_block, table_html, write_page  # noqa: E402
+from .common import (  # noqa: E402
+    clear_figures, figure_block, orders_block, table_html, write_page)
 from .figures import model_style  # noqa: E402
 
 #: per kind: (metric, label) pairs tabulated and plotted against n
@@ -67,20 +68,9 @@ def _tables(df, kind):
         table = pd.concat(cols, axis=1)
         blocks.append({"type": "table", "title": label or "all cases",
                        "html": table_html(table), "notes": []})
-        rows = []
-        for metric, name in METRICS[kind]:
-            if metric not in g or g["n"].nunique() < 2:
-                continue
-            for model, m in g.groupby("model"):
-                m = m.sort_values("n")
-                rows.append({"quantity": name, "model": model,
-                             "order in dx": A.fit_order(m["n"], m[metric]),
-                             "n range": f"{m['n'].min()}-{m['n'].max()}"})
-        if rows:
-            blocks.append({"type": "table", "title": f"Convergence orders ({label or 'all'})",
-                           "html": table_html(pd.DataFrame(rows), index=False,
-                                              fixed=["order in dx"]),
-                           "notes": ["Least-squares slope of log(error) against log(n)."]})
+        orders = orders_block(g, METRICS[kind], f"Convergence orders ({label or 'all'})")
+        if orders:
+            blocks.append(orders)
         best = _best(g, METRICS[kind][0][0])
         if best:
             blocks.append({"type": "verdict", "text": best + (f" {label}." if label else "")})
