@@ -124,6 +124,23 @@ def test_shifting_leaves_a_lattice_alone_and_regularises_disorder():
     assert spread(pos) < 0.7 * before
 
 
+def test_shift_saturates_at_the_clip_when_its_diffusion_number_is_large():
+    """The Fickian shift is explicit diffusion with number sigma = A |u| dt / h.
+    At the CFL step with A = 20 (sigma = 5) a Taylor-Green run shifts many
+    particles by the full clip, every step: the clip, not the Fickian law, then
+    sets the shift.  At sigma = 0.3 no shift reaches the clip."""
+    fractions = {}
+    for dt in (None, 0.001):
+        cfg = tg_config(20, dt=dt, shift_a=20.0)
+        solver = Solver(cfg, taylor_green_state(20))
+        solver.run(0.2)
+        fractions[cfg.shift_number()] = np.mean(solver.state.series["shift_clipped"])
+    (s_small, f_small), (s_large, f_large) = sorted(fractions.items())
+    assert s_large == pytest.approx(5.0) and s_small == pytest.approx(0.3, rel=0.1)
+    assert f_large > 0.05
+    assert f_small == 0.0
+
+
 def taylor_green_state(n):
     pos, _ = particles.lattice(n, 2, pad=0)
     x, y = pos.T

@@ -87,6 +87,10 @@ def solver_metrics(solver, wall) -> dict:
         "ppe_residual_max": float(np.max(s["ppe_residual"])) if s["ppe_residual"] else 0.0,
         "max_div_final": float(s["max_div"][-1]) if s["max_div"] else float("nan"),
         "density_error_max": float(np.max(s["density_error"])) if s["density_error"] else 0.0,
+        "shift_number": float(solver.cfg.shift_number(solver.dt)),
+        # fraction of fluid particles whose shift hit the clip, mean over the steps
+        "shift_clipped_mean": (float(np.mean(s["shift_clipped"]))
+                               if s.get("shift_clipped") else float("nan")),
     }
     for phase, secs in solver.timers.items():
         out[f"time_{phase}_s"] = float(secs)

@@ -62,6 +62,26 @@ class SolverConfig:
     def eta(self) -> float:
         return self.eta_factor * self.h
 
+    def shift_clip(self) -> float:
+        """Largest shift per step: ``shift_max`` dx, and below half the neighbour
+        skin, so that no pair is missed between neighbour searches."""
+        return min(self.shift_max, 0.45 * self.skin) * self.dx
+
+    def shift_number(self, dt: float | None = None) -> float:
+        """sigma = A u_ref dt / h, the diffusion number of the Fickian shift.
+
+        The shift is explicit diffusion, D = A h |u| dt per step, so D / h^2 =
+        A |u| dt / h plays the role of the viscous number.  Its time error is
+        first order in sigma: Taylor-Green at 50^2 (A = 20, VISC-03) gives a
+        decay-rate error linear in dt below dt = 0.002 (sigma = 1.5), and above
+        it the shift saturates at :meth:`shift_clip`.  With the default CFL
+        step (0.25 h / u_ref) sigma = 0.25 A, 5 at A = 20: the shift is then
+        clip-limited where |u| ~ u_ref (the ``shift_clipped`` series says how
+        often).
+        """
+        dt = self.time_step() if dt is None else dt
+        return self.shift_a * self.u_ref * dt / self.h if self.shifting else 0.0
+
     def time_step(self) -> float:
         if self.dt is not None:
             return float(self.dt)

@@ -45,7 +45,7 @@ from .state import FlowState
 PARALLEL_MIN = 20000
 
 SERIES = ("t", "kinetic_energy", "max_div", "density_error", "ppe_iterations",
-          "ppe_residual", "max_speed", "reflections")
+          "ppe_residual", "max_speed", "reflections", "shift_clipped")
 
 
 @functools.lru_cache(maxsize=1)
@@ -109,6 +109,7 @@ class Solver:
                                                   config.amg_every)
         self.timers = defaultdict(float)
         self._nb = None
+        self._clipped = 0.0
         if state.density_ref is None:
             state.density_ref = self._density(state.pos, self._neighbours(state.pos))
         for key in SERIES:
@@ -227,9 +228,13 @@ class Solver:
         nb_n = self._neighbours(r_new)
         if cfg.shifting:
             t0 = time.perf_counter()
+            clip = cfg.shift_clip()
             dr = shifting.shift_vectors(r_new, u_new, fluid, self.volume, h, dt, cfg.shift_a,
-                                        min(cfg.shift_max, 0.45 * cfg.skin) * cfg.dx,
-                                        kernel=kernel, neighbours=nb_n)
+                                        clip, kernel=kernel, neighbours=nb_n)
+            # a shift at the clip is not the Fickian one: a large fraction means the
+            # clip, not A, sets how far particles move (see SolverConfig.shift_clip)
+            self._clipped = float(np.count_nonzero(
+                np.linalg.norm(dr[fluid], axis=1) >= clip * (1 - 1e-9))) / max(fluid.sum(), 1)
             u_ext_n = self._ghost(r_new, u_new, nb_n)
             u_new = shifting.carry_velocity(r_new, u_ext_n, dr, fluid, self.volume, h,
                                             kernel=kernel, neighbours=nb_n)
@@ -262,6 +267,8 @@ class Solver:
         s["ppe_residual"].append(float(self.pressure_solver.last_residual))
         s["max_speed"].append(float(np.sqrt((st.velocity[fluid] ** 2).sum(1).max())))
         s["reflections"].append(self.reflections)
+        # a resumed pre-existing checkpoint may lack earlier entries of this series
+        s["shift_clipped"].append(self._clipped)
 
     def _check(self):
         st, fluid = self.state, self.fluid

@@ -45,7 +45,7 @@ def _variant_cols(df):
     """Case parameters other than model and n that vary within the records."""
     skip = {"model", "n", "case_id", "suite", "kind", "status", "error", "traceback"}
     params = [c for c in ("amplitude", "start", "re", "t_end", "h_factor", "kernel", "shift_a",
-                          "dt") if c in df and c not in skip]
+                          "shift_cap", "dt") if c in df and c not in skip]
     # a case's dt = 0 means "from the limits"; the step used is the metric dt_used
     return [c for c in params if df[c].nunique() > 1]
 
@@ -59,8 +59,12 @@ def _tables(df, kind):
         label = ", ".join(f"{c} = {v}" for c, v in zip(group_cols, key))
         cols = {}
         for metric, name in METRICS[kind] + [("solver_wall_s", "solver wall time (s)"),
-                                             ("time_per_step_s", "time per step (s)")]:
-            if metric in g:
+                                             ("time_per_step_s", "time per step (s)"),
+                                             ("shift_number",
+                                              "shift diffusion number A U dt / h"),
+                                             ("shift_clipped_mean",
+                                              "fraction of shifts at the clip")]:
+            if metric in g and g[metric].notna().any():
                 cols[name] = g.pivot_table(index="n", columns="model", values=metric,
                                            aggfunc="first")
         if not cols:
