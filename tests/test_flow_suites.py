@@ -39,3 +39,35 @@ def test_quick_flow_suite_gates_pass(name, tmp_path):
         assert f"best model by Err(u_min) is {best}" in text
         for fig in ("vectors", "maps", "lines", "err", "history"):
             assert list(html.parent.glob(f"fig_{fig}_*.png")), fig
+
+
+def test_study_of_one_model_gets_one_row_per_case_and_a_dt_figure(tmp_path):
+    """A study (one model, dt varied) is tabulated case by case, plotted against the
+    step used, and each record carries the shift's diffusion number A U dt / h."""
+    suite_file = tmp_path / "study.toml"
+    suite_file.write_text('name = "study"\nkind = "taylor_green"\n'
+                          '[defaults]\nmodel = "VISC-03"\nn = 12\nt_end = 0.1\n'
+                          '[[cases]]\ndt = [0.0, 0.004, 0.002]\n')
+    suite = load_suite(suite_file)
+    store = Store(tmp_path / "store")
+    assert not run_suite(suite, store, progress=False).failed
+    records = suite_records(suite, store)
+    h = 1.3 / 12
+    for r in records:
+        assert r["shift_number"] == pytest.approx(20.0 * r["dt_used"] / h)
+        assert 0.0 <= r["shift_clipped_mean"] <= 1.0
+    html = build_report(suite_meta(suite), records, [], tmp_path / "report")
+    text = html.read_text()
+    assert "VISC-03: one row per case" in text
+    assert (html.parent / "fig_errors_dt.png").stat().st_size > 1000
+
+
+def test_failed_cases_are_listed_with_the_parameters_that_tell_them_apart():
+    from harness.report.common import failed_section
+
+    base = {"kind": "taylor_green", "model": "VISC-03", "n": 50, "shift_a": 20.0}
+    records = [{**base, "case_id": "a", "dt": 0.0, "status": "ok"},
+               {**base, "case_id": "b", "dt": 0.002, "status": "failed", "error": "boom"}]
+    html = failed_section(records)["blocks"][1]["html"]
+    assert ">dt<" in html and ">boom<" in html
+    assert ">shift_a<" not in html            # the same in every record: not a column

@@ -18,6 +18,7 @@ calls :func:`write_page`.
 """
 from __future__ import annotations
 
+import dataclasses
 import re
 from pathlib import Path
 
@@ -115,12 +116,25 @@ def gates_section(gates: list[dict]) -> dict:
     return {"id": "gates", "title": "Gates", "blocks": blocks}
 
 
+def _case_params(record: dict) -> list:
+    """The case fields of a record's kind, in order (metrics never count)."""
+    from ..cases import KINDS
+
+    cls = KINDS.get(record.get("kind"))
+    return [f.name for f in dataclasses.fields(cls)] if cls is not None else []
+
+
 def failed_section(records: list[dict]) -> dict | None:
     """The records whose status is not "ok" (excluded from every other section)."""
     bad = [r for r in records if r.get("status") != "ok"]
     if not bad:
         return None
-    df = pd.DataFrame([{"case_id": r.get("case_id", ""), "status": r.get("status", ""),
+    # the case parameters that differ between the records say which case each one is
+    varying = [k for k in _case_params(bad[0])
+               if k in ("model", "n") or len({repr(r.get(k)) for r in records}) > 1]
+    df = pd.DataFrame([{"case_id": r.get("case_id", ""),
+                        **{k: r.get(k) for k in varying},
+                        "status": r.get("status", ""),
                         "error": r.get("error", "")} for r in bad])
     return {"id": "failed", "title": "Failed cases", "blocks": [
         {"type": "text", "text": f"{len(df)} case(s) did not finish; they are excluded "

@@ -9,6 +9,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import matplotlib
+import matplotlib.ticker
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
@@ -50,20 +51,38 @@ def _variant_cols(df):
     return [c for c in params if df[c].nunique() > 1]
 
 
+EXTRA = [("solver_wall_s", "solver wall time (s)"), ("time_per_step_s", "time per step (s)"),
+         ("shift_number", "shift diffusion number A U dt / h"),
+         ("shift_clipped_mean", "fraction of shifts at the clip")]
+
+
+def _study_table(df, kind, group_cols):
+    """One model, parameters varied: one row per case, one column per metric."""
+    index = [c for c in ["n"] + group_cols if c in df]
+    cols = [(m, name) for m, name in METRICS[kind] + EXTRA
+            if m in df and df[m].notna().any()]
+    table = df.sort_values(index)
+    labels = [table[c].map(lambda v: f"{v:g}" if isinstance(v, float) else str(v))
+              for c in index]
+    table = table.set_index(labels)[[m for m, _ in cols]]
+    table.columns = [name for _, name in cols]
+    model = df["model"].iloc[0]
+    notes = ["dt = 0: the step from the CFL and viscous limits."] if "dt" in index else []
+    return [{"type": "table", "title": f"{model}: one row per case",
+             "html": table_html(table), "notes": notes}]
+
+
 def _tables(df, kind):
     blocks = []
     group_cols = _variant_cols(df)
+    if group_cols and df["model"].nunique() == 1:
+        return _study_table(df, kind, group_cols)
     groups = df.groupby(group_cols) if group_cols else [((), df)]
     for key, g in groups:
         key = key if isinstance(key, tuple) else (key,)
         label = ", ".join(f"{c} = {v}" for c, v in zip(group_cols, key))
         cols = {}
-        for metric, name in METRICS[kind] + [("solver_wall_s", "solver wall time (s)"),
-                                             ("time_per_step_s", "time per step (s)"),
-                                             ("shift_number",
-                                              "shift diffusion number A U dt / h"),
-                                             ("shift_clipped_mean",
-                                              "fraction of shifts at the clip")]:
+        for metric, name in METRICS[kind] + EXTRA:
             if metric in g and g[metric].notna().any():
                 cols[name] = g.pivot_table(index="n", columns="model", values=metric,
                                            aggfunc="first")
@@ -113,6 +132,36 @@ def _error_vs_n(df, kind, out_dir):
                          "Each error measure against the number of particles per unit "
                          "length, log-log, one line per model (dashed: second value of the "
                          "varied parameter, if any).")]
+
+
+def _error_vs_dt(df, kind, out_dir):
+    """With dt varied: each error against the step actually used, one line per
+    (model, n, other parameters), so a time-step dependence is seen at once."""
+    if "dt" not in _variant_cols(df) or "dt_used" not in df:
+        return []
+    metrics = METRICS[kind]
+    others = ["model", "n"] + [c for c in _variant_cols(df) if c != "dt"]
+    fig, axes = plt.subplots(1, len(metrics), figsize=(4.2 * len(metrics) + 1.5, 3.8),
+                             squeeze=False, layout="constrained")
+    for ax, (metric, name) in zip(axes[0], metrics):
+        for key, g in df.groupby(others):
+            g = g.sort_values("dt_used")
+            if g[metric].notna().sum() < 2:
+                continue
+            lab = ", ".join(str(v) if c == "model" else f"{c} = {v:g}"
+                            for c, v in zip(others, key))
+            ax.loglog(g["dt_used"], g[metric].clip(lower=1e-16), "o-", label=lab)
+        ax.xaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
+        ax.set_xlabel("time step used")
+        ax.set_title(name, fontsize=9)
+        ax.grid(True, which="both", alpha=0.3)
+    if axes[0][-1].get_legend_handles_labels()[0]:
+        axes[0][-1].legend(loc="center left", bbox_to_anchor=(1.02, 0.5), frameon=False)
+    fig.suptitle(f"{TITLES[kind]}: errors against the time step")
+    return [figure_block(fig, out_dir, "fig_errors_dt", "Errors against the time step",
+                         "Each error measure against the step used (a case with dt = 0 "
+                         "at its CFL/viscous step), log-log. A converged scheme flattens "
+                         "out as dt falls.")]
 
 
 def _curves(df, kind, out_dir):
@@ -189,7 +238,8 @@ def build(suite: dict, records: list[dict], gates: list[dict], out_dir) -> Path:
         figs = []
     else:
         blocks += _tables(df, kind)
-        figs = _error_vs_n(df, kind, out_dir) + _curves(df, kind, out_dir)
+        figs = (_error_vs_dt(df, kind, out_dir) + _error_vs_n(df, kind, out_dir)
+                + _curves(df, kind, out_dir))
     sections = [{"id": "results", "title": TITLES[kind], "blocks": blocks},
                 {"id": "figures", "title": "Figures", "blocks": figs}]
     return write_page(out_dir, suite, records, gates, sections)
