@@ -141,6 +141,25 @@ def test_shift_saturates_at_the_clip_when_its_diffusion_number_is_large():
     assert f_small == 0.0
 
 
+def test_density_term_relaxes_over_a_fixed_time_not_a_fixed_number_of_steps():
+    """Eq. 13's alpha is the paper's 0.01 at the limit step and scales with dt below
+    it, so the density error relaxes over the same time whatever the step; above the
+    limit step (a user's large fixed dt) alpha is kept."""
+    cfg = SolverConfig(model="VISC-01", dx=0.02, nu=0.01)
+    limit = cfg.limit_step()
+    assert limit == cfg.time_step() == pytest.approx(min(0.25 * 0.026, 0.125 * 0.026**2 / 0.01))
+    assert cfg.alpha_effective(limit) == 0.01                  # default step: unchanged
+    assert cfg.alpha_effective(limit / 4) == pytest.approx(0.0025)
+    assert cfg.alpha_effective(2 * limit) == 0.01
+    # per unit time the density term's weight alpha_eff / dt^2 * dt = alpha_eff / dt
+    # is then the same at every step below the limit
+    rates = [cfg.alpha_effective(dt) / dt for dt in (limit / 2, limit / 8)]
+    assert rates[0] == pytest.approx(rates[1])
+    fixed = Solver(SolverConfig(model="VISC-03", dx=1 / 16, nu=0.01, period=(1.0, 1.0),
+                                dt=limit / 10), taylor_green_state(16))
+    assert fixed.alpha == pytest.approx(0.01 * fixed.dt / fixed.cfg.limit_step())
+
+
 def taylor_green_state(n):
     pos, _ = particles.lattice(n, 2, pad=0)
     x, y = pos.T
@@ -164,7 +183,10 @@ def test_checkpoint_resume_equals_uninterrupted_run(tmp_path):
     del first                                    # "killed"
     second = Solver.resume(cfg, taylor_green_state(16), ck, checkpoint_every=10)
     assert second.state.step == 10
+    leg1 = second.state.wall_s                   # the first leg's wall time, carried over
+    assert leg1 > 0
     second.run(20 * second.dt)
+    assert second.state.wall_s > leg1
     a, b = full.state, second.state
     assert b.step == 20 and a.t == pytest.approx(b.t, rel=1e-14)
     assert np.allclose(a.pos, b.pos, rtol=0, atol=1e-12)

@@ -2,7 +2,6 @@
 from __future__ import annotations
 
 import os
-import time
 from pathlib import Path
 
 import numba
@@ -54,7 +53,7 @@ def run_solver(case, cfg, state, *, domain=None, t_end=None, stops=(), on_stop=N
     else:
         solver = Solver(cfg, state, domain=domain, series_every=series_every,
                         constraint=constraint)
-    t0 = time.perf_counter()
+    resumed_at = int(solver.state.step)
     stopped = False
     for t_stop in sorted(stops) + [t_end if t_end is not None else case.t_end]:
         if stopped:
@@ -65,7 +64,9 @@ def run_solver(case, cfg, state, *, domain=None, t_end=None, stops=(), on_stop=N
             stopped = solver.state.step < int(round(t_stop / solver.dt))
         if on_stop is not None and not stopped:
             on_stop(solver, t_stop)
-    wall = time.perf_counter() - t0
+    # every leg of a resumed run counts (the state carries its wall time)
+    wall = solver.state.wall_s
+    solver.resumed_at_step = resumed_at
     if ck is not None:
         ck.unlink(missing_ok=True)
     return solver, wall
@@ -81,6 +82,9 @@ def solver_metrics(solver, wall) -> dict:
         "n_particles": int(len(st.pos)),
         "n_fluid": int(solver.fluid.sum()),
         "solver_wall_s": float(wall),
+        # > 0: resumed from a checkpoint; the wall time still covers every leg
+        # (except those of checkpoints older than wall_s, before 2026-12-14)
+        "resumed_at_step": int(getattr(solver, "resumed_at_step", 0)),
         "time_per_step_s": float(wall / max(st.step, 1)),
         "threads": int(numba.get_num_threads()),
         "ppe_iterations_mean": float(np.mean(s["ppe_iterations"])) if s["ppe_iterations"] else 0.0,

@@ -11,7 +11,8 @@ class SolverConfig:
     """Parameters of one ISPH run.
 
     ``alpha``: weight of the density-invariance term of the mixed PPE source
-    (Eq. 13; the paper's 0.01).  ``dt``: fixed time step, or None for
+    (Eq. 13; the paper's 0.01) at the limit step, scaled with dt below it
+    (:meth:`alpha_effective`).  ``dt``: fixed time step, or None for
     min(cfl h / u_ref, visc h^2 / nu).  ``shifting``: Lind et al. (2012)
     Fickian shifting with coefficient ``shift_a`` (their A = 2), clipped to
     ``shift_max`` dx per step.  ``pressure_gradient``: "corrected" (Eqs.
@@ -82,7 +83,27 @@ class SolverConfig:
         dt = self.time_step() if dt is None else dt
         return self.shift_a * self.u_ref * dt / self.h if self.shifting else 0.0
 
+    def limit_step(self) -> float:
+        """The step from the CFL and viscous limits, min(cfl h/u_ref, visc h^2/nu)."""
+        return min(self.cfl * self.h / self.u_ref, self.visc_number * self.h**2 / self.nu)
+
     def time_step(self) -> float:
         if self.dt is not None:
             return float(self.dt)
-        return min(self.cfl * self.h / self.u_ref, self.visc_number * self.h**2 / self.nu)
+        return self.limit_step()
+
+    def alpha_effective(self, dt: float) -> float:
+        """alpha of Eq. 13 for a step dt: ``alpha`` at the limit step, and
+        ``alpha dt / limit_step`` below it.
+
+        The density term alpha (rho_0 - rho*) / dt^2 relaxes a density error
+        by the fraction alpha per step, i.e. over the time dt / alpha, which
+        shrinks with dt: with a fixed alpha the velocity it injects, about
+        alpha h (delta rho / rho) / dt, grows as 1/dt.  Measured (Taylor-Green,
+        50^2, VISC-03, A = 20): at dt = 0.00025, alpha = 0.01 gives a decay
+        rate 3.8 % too fast and L1 6.9 %, alpha = 0 gives 0.45 % and 1.1 %.
+        Holding the relaxation time at limit_step / alpha instead keeps the
+        paper's alpha = 0.01 at the limit step (so runs with the default step
+        are unchanged) and makes smaller steps converge.  Steps above the limit
+        step keep ``alpha``."""
+        return self.alpha * min(1.0, dt / self.limit_step())

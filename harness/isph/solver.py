@@ -99,6 +99,7 @@ class Solver:
         self.reflections = int(state.series.get("reflections", [0])[-1]) \
             if state.series.get("reflections") else 0
         self.dt = config.time_step()
+        self.alpha = config.alpha_effective(self.dt)
         self.checkpoint = Path(checkpoint) if checkpoint else None
         self.checkpoint_every = int(checkpoint_every)
         if self.checkpoint_every and self.checkpoint_every % config.amg_every:
@@ -194,7 +195,7 @@ class Solver:
                                    neighbours=nb_s, targets=fluid)
         a, wall_term, rows = ppe.assemble(r_star, self.volume, st.is_wall, self.kc,
                                           cfg.eta**2, nb_s, self._per(nb_s), pressure)
-        b = ppe.source(cfg.rho, cfg.alpha, dt, ratio[rows], div[rows])
+        b = ppe.source(cfg.rho, self.alpha, dt, ratio[rows], div[rows])
         tm["ppe_assembly"] += time.perf_counter() - t0
 
         t0 = time.perf_counter()
@@ -297,7 +298,9 @@ class Solver:
         """
         n_steps = int(round(t_end / self.dt))
         while self.state.step < n_steps:
+            t_step = time.perf_counter()
             self.step()
+            self.state.wall_s += time.perf_counter() - t_step
             if (self.checkpoint is not None and self.checkpoint_every
                     and self.state.step % self.checkpoint_every == 0):
                 t0 = time.perf_counter()

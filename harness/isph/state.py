@@ -25,6 +25,8 @@ class FlowState:
     #: reference summation density / rho per particle (measured at t = 0)
     density_ref: np.ndarray = None
     series: dict = field(default_factory=dict)
+    #: solver wall time spent on this run so far, over every resumed leg
+    wall_s: float = 0.0
 
     def __post_init__(self):
         self.pos = np.ascontiguousarray(self.pos, dtype=np.float64)
@@ -48,7 +50,7 @@ class FlowState:
             series = {f"series_{k}": np.asarray(v) for k, v in self.series.items()}
             np.savez(tmp, pos=self.pos, velocity=self.velocity, is_wall=self.is_wall,
                      pressure=self.pressure, t=self.t, step=self.step,
-                     density_ref=self.density_ref, **series)
+                     density_ref=self.density_ref, wall_s=self.wall_s, **series)
             os.replace(tmp, path)
         except BaseException:
             Path(tmp).unlink(missing_ok=True)
@@ -61,4 +63,6 @@ class FlowState:
                       if k.startswith("series_")}
             return cls(pos=z["pos"], velocity=z["velocity"], is_wall=z["is_wall"],
                        pressure=z["pressure"], t=float(z["t"]), step=int(z["step"]),
-                       density_ref=z["density_ref"], series=series)
+                       density_ref=z["density_ref"], series=series,
+                       # checkpoints written before wall_s existed: the legs before are lost
+                       wall_s=float(z["wall_s"]) if "wall_s" in z.files else 0.0)
