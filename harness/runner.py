@@ -27,7 +27,7 @@ from pathlib import Path
 from tqdm import tqdm
 
 from .cases import case_id
-from .cases.base import case_fields
+from .cases.base import case_fields, fill_id_neutral
 from .provenance import provenance
 
 
@@ -317,7 +317,10 @@ def suite_records(suite, store: Store) -> list[dict]:
     from .cases import KINDS
 
     records = store.records(suite.name, ids=suite.ids())
-    rescore = getattr(KINDS.get(suite.kind), "rescore", None)
+    cls = KINDS.get(suite.kind)
+    if cls is not None:
+        fill_id_neutral(cls, records)
+    rescore = getattr(cls, "rescore", None)
     if rescore is None:
         return records
     return [rescore(r) if r.get("status") == "ok" else r for r in records]

@@ -47,7 +47,8 @@ def test_study_of_one_model_gets_one_row_per_case_and_a_dt_figure(tmp_path):
     suite_file = tmp_path / "study.toml"
     suite_file.write_text('name = "study"\nkind = "taylor_green"\n'
                           '[defaults]\nmodel = "VISC-03"\nn = 12\nt_end = 0.1\n'
-                          '[[cases]]\ndt = [0.0, 0.004, 0.002]\n')
+                          '[[cases]]\ndt = [0.0, 0.004, 0.002]\n'
+                          '[[cases]]\ndt = [0.004, 0.002]\nalpha_scaling = "time"\n')
     suite = load_suite(suite_file)
     store = Store(tmp_path / "store")
     assert not run_suite(suite, store, progress=False).failed
@@ -59,6 +60,7 @@ def test_study_of_one_model_gets_one_row_per_case_and_a_dt_figure(tmp_path):
     html = build_report(suite_meta(suite), records, [], tmp_path / "report")
     text = html.read_text()
     assert "VISC-03: one row per case" in text
+    assert ">time<" in text and ">step<" in text   # a text parameter, in table and figure
     assert (html.parent / "fig_errors_dt.png").stat().st_size > 1000
 
 

@@ -141,23 +141,44 @@ def test_shift_saturates_at_the_clip_when_its_diffusion_number_is_large():
     assert f_small == 0.0
 
 
-def test_density_term_relaxes_over_a_fixed_time_not_a_fixed_number_of_steps():
-    """Eq. 13's alpha is the paper's 0.01 at the limit step and scales with dt below
-    it, so the density error relaxes over the same time whatever the step; above the
-    limit step (a user's large fixed dt) alpha is kept."""
-    cfg = SolverConfig(model="VISC-01", dx=0.02, nu=0.01)
-    limit = cfg.limit_step()
-    assert limit == cfg.time_step() == pytest.approx(min(0.25 * 0.026, 0.125 * 0.026**2 / 0.01))
-    assert cfg.alpha_effective(limit) == 0.01                  # default step: unchanged
-    assert cfg.alpha_effective(limit / 4) == pytest.approx(0.0025)
-    assert cfg.alpha_effective(2 * limit) == 0.01
-    # per unit time the density term's weight alpha_eff / dt^2 * dt = alpha_eff / dt
-    # is then the same at every step below the limit
-    rates = [cfg.alpha_effective(dt) / dt for dt in (limit / 2, limit / 8)]
+def test_alpha_as_printed_or_as_a_fixed_relaxation_time():
+    """Eq. 13's alpha: "step" keeps the paper's 0.01 at every dt; "time" keeps it at
+    the limit step and scales it with dt below, so alpha/dt -- the density term's
+    weight per unit time -- is the same at every smaller step.  At the limit step
+    the two agree exactly, so default-step runs do not depend on the choice."""
+    step = SolverConfig(model="VISC-01", dx=0.02, nu=0.01)
+    timed = SolverConfig(model="VISC-01", dx=0.02, nu=0.01, alpha_scaling="time")
+    limit = step.limit_step()
+    assert limit == step.time_step() == pytest.approx(min(0.25 * 0.026, 0.125 * 0.026**2 / 0.01))
+    assert step.alpha_effective(limit / 4) == 0.01
+    assert timed.alpha_effective(limit) == step.alpha_effective(limit) == 0.01
+    assert timed.alpha_effective(limit / 4) == pytest.approx(0.0025)
+    assert timed.alpha_effective(2 * limit) == 0.01
+    rates = [timed.alpha_effective(dt) / dt for dt in (limit / 2, limit / 8)]
     assert rates[0] == pytest.approx(rates[1])
-    fixed = Solver(SolverConfig(model="VISC-03", dx=1 / 16, nu=0.01, period=(1.0, 1.0),
-                                dt=limit / 10), taylor_green_state(16))
-    assert fixed.alpha == pytest.approx(0.01 * fixed.dt / fixed.cfg.limit_step())
+    with pytest.raises(ValueError, match="alpha_scaling"):
+        SolverConfig(model="VISC-01", dx=0.02, nu=0.01, alpha_scaling="never")
+
+
+def test_the_ppe_uses_the_scaled_alpha():
+    """One step of a disordered periodic box at dt = limit/10: the pressure with
+    alpha_scaling = "time" equals the pressure of a run with alpha = 0.001 as
+    printed, and differs from alpha = 0.01 as printed."""
+    pos, dx, h, _ = periodic_box(16, amplitude=0.3, seed=2)
+    vel = np.zeros_like(pos)
+    base = dict(model="VISC-03", dx=dx, nu=0.01, period=(1.0, 1.0), shifting=False)
+    dt = SolverConfig(**base).limit_step() / 10
+
+    def pressure(**kw):
+        s = Solver(SolverConfig(**base, dt=dt, **kw),
+                   FlowState(pos.copy(), vel.copy(), np.zeros(len(pos), bool)))
+        s.state.density_ref = np.ones(len(pos)) * s.state.density_ref.mean()
+        s.step()
+        return s.state.pressure
+
+    timed = pressure(alpha_scaling="time")
+    assert np.allclose(timed, pressure(alpha=0.001), rtol=1e-6, atol=1e-12)
+    assert not np.allclose(timed, pressure(alpha=0.01), rtol=1e-2)
 
 
 def taylor_green_state(n):

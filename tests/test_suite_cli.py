@@ -193,3 +193,21 @@ def test_gate_fails_when_a_matching_record_lacks_the_metric(tmp_path):
              "status": "ok"} for m, e in (("VISC-01", 0.1), ("VISC-03", None))]
     res = evaluate_all(s.gates, records_frame(rows))
     assert not res[0]["passed"] and "1 of 2 matching records have no err_eq21" in res[0]["detail"]
+
+
+def test_id_neutral_field_keeps_committed_ids_and_counts_when_set():
+    """A field added later (alpha_scaling) leaves the ids of the committed campaign
+    records alone at its default, so they are not recomputed, and changes the id
+    when set; records that predate it read back with the default."""
+    from harness.cases import case_id
+    from harness.cases.cavity import CavityCase
+
+    root = Path(__file__).resolve().parents[1]
+    store = root / "reports" / "records"
+    case = CavityCase(model="VISC-01", n=40, re=1000.0, t_end=40.0)
+    assert (store / "cavity" / f"{case_id(case)}.json").exists()
+    assert case_id(CavityCase(model="VISC-01", n=40, re=1000.0, t_end=40.0,
+                              alpha_scaling="time")) != case_id(case)
+    suite = load_suite(root / "suites" / "cavity.toml")
+    old = [r for r in suite_records(suite, Store(store)) if r["n"] == 40]
+    assert old and all(r["alpha_scaling"] == "step" for r in old)

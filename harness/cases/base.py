@@ -17,12 +17,32 @@ def case_fields(case) -> dict:
     return out
 
 
+def id_neutral(default):
+    """A case field added after records existed: at ``default`` (which must
+    reproduce the behaviour from before the field) it is left out of the id
+    hash, so finished records keep their ids and are not recomputed."""
+    return dataclasses.field(default=default, metadata={"id_omit_default": True})
+
+
+def fill_id_neutral(cls, records: list[dict]) -> list[dict]:
+    """Records written before an id-neutral field existed ran at its default."""
+    for f in dataclasses.fields(cls):
+        if f.metadata.get("id_omit_default"):
+            for r in records:
+                r.setdefault(f.name, f.default)
+    return records
+
+
 def case_id(case) -> str:
     """Stable id: a readable prefix plus a hash of the canonical JSON of the fields.
 
     The same parameters give the same id on any machine and Python version.
+    Fields declared with :func:`id_neutral` count only when not at their default.
     """
     fields = case_fields(case)
+    for f in dataclasses.fields(case):
+        if f.metadata.get("id_omit_default") and fields[f.name] == f.default:
+            del fields[f.name]
     blob = json.dumps(fields, sort_keys=True, separators=(",", ":"))
     digest = hashlib.sha1(blob.encode()).hexdigest()[:10]
     return f"{case.label()}-{digest}"

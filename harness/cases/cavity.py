@@ -30,7 +30,7 @@ from .. import particles
 from ..openfoam.metrics import extremum, finest_reference, openfoam_deviation
 from ..openfoam.spec import CYLINDER_CENTRE, CYLINDER_RADIUS
 from ..reference import GHIA_RE, ghia_profile
-from .base import require
+from .base import id_neutral, require
 from .isph_common import config_for, initial_state, run_solver, solver_metrics, thin, \
     validate_common
 
@@ -100,6 +100,7 @@ class CavityCase:
     h_factor: float = 1.3
     dt: float = 0.0
     shift_a: float = 20.0
+    alpha_scaling: str = id_neutral("step")  # Eq. 13 alpha: "step" or "time"
     stop_at_steady: bool = False
     steady_tol: float = 1e-5
     checkpoint_every: int = 1000

@@ -17,7 +17,7 @@ from typing import ClassVar
 import numpy as np
 
 from .. import particles
-from .base import require
+from .base import id_neutral, require
 from .isph_common import config_for, initial_state, run_solver, solver_metrics, validate_common
 
 LAYERS = 4
@@ -34,6 +34,7 @@ class HydrostaticCase:
     h_factor: float = 1.3
     dt: float = 0.0
     shift_a: float = 20.0
+    alpha_scaling: str = id_neutral("step")  # Eq. 13 alpha: "step" or "time"
     nu: float = 0.01
     start: str = "rest"
 

@@ -28,13 +28,15 @@ def validate_common(case):
     require(case.h_factor > 0, "h_factor", case.h_factor, "must be > 0")
     require(case.dt >= 0, "dt", case.dt, "must be >= 0 (0: from the CFL and viscous limits)")
     require(case.shift_a >= 0, "shift_a", case.shift_a, "must be >= 0 (0: no shifting)")
+    require(case.alpha_scaling in ("step", "time"), "alpha_scaling", case.alpha_scaling,
+            "'step' (Eq. 13 as printed) or 'time' (alpha scaled with dt below the limit step)")
 
 
 def config_for(case, *, nu, u_ref, gravity=(0.0, 0.0), period=()):
     return SolverConfig(model=case.model, dx=1.0 / case.n, nu=nu, kernel=case.kernel,
                         h_factor=case.h_factor, dt=case.dt or None, u_ref=u_ref,
                         gravity=gravity, period=period, shifting=case.shift_a > 0,
-                        shift_a=case.shift_a or 1.0)
+                        shift_a=case.shift_a or 1.0, alpha_scaling=case.alpha_scaling)
 
 
 def run_solver(case, cfg, state, *, domain=None, t_end=None, stops=(), on_stop=None,
@@ -54,6 +56,8 @@ def run_solver(case, cfg, state, *, domain=None, t_end=None, stops=(), on_stop=N
         solver = Solver(cfg, state, domain=domain, series_every=series_every,
                         constraint=constraint)
     resumed_at = int(solver.state.step)
+    # a checkpoint from before wall_s existed: its earlier legs were not timed
+    untimed = resumed_at if resumed_at and solver.state.wall_s == 0.0 else 0
     stopped = False
     for t_stop in sorted(stops) + [t_end if t_end is not None else case.t_end]:
         if stopped:
@@ -67,6 +71,7 @@ def run_solver(case, cfg, state, *, domain=None, t_end=None, stops=(), on_stop=N
     # every leg of a resumed run counts (the state carries its wall time)
     wall = solver.state.wall_s
     solver.resumed_at_step = resumed_at
+    solver.timed_steps = int(solver.state.step) - untimed
     if ck is not None:
         ck.unlink(missing_ok=True)
     return solver, wall
@@ -82,10 +87,11 @@ def solver_metrics(solver, wall) -> dict:
         "n_particles": int(len(st.pos)),
         "n_fluid": int(solver.fluid.sum()),
         "solver_wall_s": float(wall),
-        # > 0: resumed from a checkpoint; the wall time still covers every leg
-        # (except those of checkpoints older than wall_s, before 2026-12-14)
+        # > 0: resumed from a checkpoint; the wall time covers every leg, except
+        # those before a checkpoint older than wall_s (before 2026-12-14).
+        # solver_wall_s is the time inside the steps (no checkpoints, no probes)
         "resumed_at_step": int(getattr(solver, "resumed_at_step", 0)),
-        "time_per_step_s": float(wall / max(st.step, 1)),
+        "time_per_step_s": float(wall / max(getattr(solver, "timed_steps", st.step), 1)),
         "threads": int(numba.get_num_threads()),
         "ppe_iterations_mean": float(np.mean(s["ppe_iterations"])) if s["ppe_iterations"] else 0.0,
         "ppe_residual_max": float(np.max(s["ppe_residual"])) if s["ppe_residual"] else 0.0,

@@ -15,7 +15,7 @@ from typing import ClassVar
 import numpy as np
 
 from .. import particles
-from .base import require
+from .base import id_neutral, require
 from .isph_common import (config_for, initial_state, run_solver, solver_metrics, thin,
                           validate_common)
 
@@ -42,6 +42,7 @@ class TaylorGreenCase:
     h_factor: float = 1.3
     dt: float = 0.0
     shift_a: float = 20.0
+    alpha_scaling: str = id_neutral("step")  # Eq. 13 alpha: "step" or "time"
 
     def __post_init__(self):
         validate_common(self)

@@ -11,8 +11,9 @@ class SolverConfig:
     """Parameters of one ISPH run.
 
     ``alpha``: weight of the density-invariance term of the mixed PPE source
-    (Eq. 13; the paper's 0.01) at the limit step, scaled with dt below it
-    (:meth:`alpha_effective`).  ``dt``: fixed time step, or None for
+    (Eq. 13; the paper's 0.01); ``alpha_scaling`` "step" (as printed: the
+    same alpha at every dt) or "time" (scaled with dt below the limit step,
+    :meth:`alpha_effective`).  ``dt``: fixed time step, or None for
     min(cfl h / u_ref, visc h^2 / nu).  ``shifting``: Lind et al. (2012)
     Fickian shifting with coefficient ``shift_a`` (their A = 2), clipped to
     ``shift_max`` dx per step.  ``pressure_gradient``: "corrected" (Eqs.
@@ -33,6 +34,7 @@ class SolverConfig:
     visc_number: float = 0.125
     u_ref: float = 1.0
     alpha: float = 0.01
+    alpha_scaling: str = "step"
     shifting: bool = True
     shift_a: float = 2.0
     shift_max: float = 0.1
@@ -52,6 +54,8 @@ class SolverConfig:
                 raise ValueError(f"{name} must be > 0, got {getattr(self, name)!r}")
         if self.pressure_gradient not in ("corrected", "symmetric"):
             raise ValueError("pressure_gradient must be 'corrected' or 'symmetric'")
+        if self.alpha_scaling not in ("step", "time"):
+            raise ValueError(f"alpha_scaling must be 'step' or 'time', got {self.alpha_scaling!r}")
         if not 0.0 <= self.alpha <= 1.0:
             raise ValueError(f"alpha must lie in [0, 1], got {self.alpha}")
 
@@ -75,10 +79,12 @@ class SolverConfig:
         A |u| dt / h plays the role of the viscous number.  Its time error is
         first order in sigma: Taylor-Green at 50^2 (A = 20, VISC-03) gives a
         decay-rate error linear in dt below dt = 0.002 (sigma = 1.5), and above
-        it the shift saturates at :meth:`shift_clip`.  With the default CFL
-        step (0.25 h / u_ref) sigma = 0.25 A, 5 at A = 20: the shift is then
-        clip-limited where |u| ~ u_ref (the ``shift_clipped`` series says how
-        often).
+        it the shift saturates at :meth:`shift_clip`.  Where the CFL limit
+        sets the step (0.25 h / u_ref), sigma = 0.25 A, 5 at A = 20: the shift
+        is then clip-limited where |u| ~ u_ref (the ``shift_clipped`` series
+        says how often).  u_ref is the flow's speed scale; in the hydrostatic
+        tank it is the wave speed sqrt(g H), far above the particle speeds, so
+        sigma there overstates the shift.
         """
         dt = self.time_step() if dt is None else dt
         return self.shift_a * self.u_ref * dt / self.h if self.shifting else 0.0
@@ -93,17 +99,23 @@ class SolverConfig:
         return self.limit_step()
 
     def alpha_effective(self, dt: float) -> float:
-        """alpha of Eq. 13 for a step dt: ``alpha`` at the limit step, and
-        ``alpha dt / limit_step`` below it.
+        """alpha of Eq. 13 for a step dt.
 
-        The density term alpha (rho_0 - rho*) / dt^2 relaxes a density error
-        by the fraction alpha per step, i.e. over the time dt / alpha, which
-        shrinks with dt: with a fixed alpha the velocity it injects, about
-        alpha h (delta rho / rho) / dt, grows as 1/dt.  Measured (Taylor-Green,
-        50^2, VISC-03, A = 20): at dt = 0.00025, alpha = 0.01 gives a decay
-        rate 3.8 % too fast and L1 6.9 %, alpha = 0 gives 0.45 % and 1.1 %.
-        Holding the relaxation time at limit_step / alpha instead keeps the
-        paper's alpha = 0.01 at the limit step (so runs with the default step
-        are unchanged) and makes smaller steps converge.  Steps above the limit
-        step keep ``alpha``."""
+        "step": ``alpha`` at every dt, as printed.  The density term
+        alpha (rho_0 - rho*) / dt^2 then relaxes a density error by the
+        fraction alpha per step, over the time dt / alpha, which shrinks with
+        dt: the velocity it injects, about alpha h (delta rho / rho) / dt,
+        grows as 1/dt.  Where the particles disorder this is noise
+        (Taylor-Green, 50^2, VISC-03, A = 20, dt = 0.00025: decay rate 3.8 %
+        too fast, L1 6.9 %; with alpha = 0: 0.45 %, 1.1 %); where they stay
+        ordered it is what damps the drift (the hydrostatic tank's spurious
+        velocity falls as dt^2-3 with it and only as dt without it).
+
+        "time": ``alpha dt / limit_step`` below the limit step, so the
+        relaxation time stays limit_step / alpha whatever dt (Taylor-Green
+        as above: 0.42 %, 1.1 %).  At the limit step both are the paper's
+        alpha, so runs with the default step are the same under either.
+        """
+        if self.alpha_scaling == "step":
+            return self.alpha
         return self.alpha * min(1.0, dt / self.limit_step())

@@ -46,7 +46,7 @@ def _variant_cols(df):
     """Case parameters other than model and n that vary within the records."""
     skip = {"model", "n", "case_id", "suite", "kind", "status", "error", "traceback"}
     params = [c for c in ("amplitude", "start", "re", "t_end", "h_factor", "kernel", "shift_a",
-                          "shift_cap", "dt") if c in df and c not in skip]
+                          "alpha_scaling", "dt") if c in df and c not in skip]
     # a case's dt = 0 means "from the limits"; the step used is the metric dt_used
     return [c for c in params if df[c].nunique() > 1]
 
@@ -56,14 +56,20 @@ EXTRA = [("solver_wall_s", "solver wall time (s)"), ("time_per_step_s", "time pe
          ("shift_clipped_mean", "fraction of shifts at the clip")]
 
 
+def _fmt(v) -> str:
+    """A parameter value for a label: numbers compactly, anything else as text."""
+    if isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, bool):
+        return f"{v:g}"
+    return str(v)
+
+
 def _study_table(df, kind, group_cols):
     """One model, parameters varied: one row per case, one column per metric."""
     index = [c for c in ["n"] + group_cols if c in df]
     cols = [(m, name) for m, name in METRICS[kind] + EXTRA
             if m in df and df[m].notna().any()]
     table = df.sort_values(index)
-    labels = [table[c].map(lambda v: f"{v:g}" if isinstance(v, float) else str(v))
-              for c in index]
+    labels = [table[c].map(_fmt) for c in index]
     table = table.set_index(labels)[[m for m, _ in cols]]
     table.columns = [name for _, name in cols]
     model = df["model"].iloc[0]
@@ -144,11 +150,11 @@ def _error_vs_dt(df, kind, out_dir):
     fig, axes = plt.subplots(1, len(metrics), figsize=(4.2 * len(metrics) + 1.5, 3.8),
                              squeeze=False, layout="constrained")
     for ax, (metric, name) in zip(axes[0], metrics):
-        for key, g in df.groupby(others):
+        for key, g in df.groupby(others, dropna=False):
             g = g.sort_values("dt_used")
             if g[metric].notna().sum() < 2:
                 continue
-            lab = ", ".join(str(v) if c == "model" else f"{c} = {v:g}"
+            lab = ", ".join(str(v) if c == "model" else f"{c} = {_fmt(v)}"
                             for c, v in zip(others, key))
             ax.loglog(g["dt_used"], g[metric].clip(lower=1e-16), "o-", label=lab)
         ax.xaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
