@@ -55,9 +55,6 @@ def run_solver(case, cfg, state, *, domain=None, t_end=None, stops=(), on_stop=N
     else:
         solver = Solver(cfg, state, domain=domain, series_every=series_every,
                         constraint=constraint)
-    resumed_at = int(solver.state.step)
-    # a checkpoint from before wall_s existed: its earlier legs were not timed
-    untimed = resumed_at if resumed_at and solver.state.wall_s == 0.0 else 0
     stopped = False
     for t_stop in sorted(stops) + [t_end if t_end is not None else case.t_end]:
         if stopped:
@@ -70,8 +67,6 @@ def run_solver(case, cfg, state, *, domain=None, t_end=None, stops=(), on_stop=N
             on_stop(solver, t_stop)
     # every leg of a resumed run counts (the state carries its wall time)
     wall = solver.state.wall_s
-    solver.resumed_at_step = resumed_at
-    solver.timed_steps = int(solver.state.step) - untimed
     if ck is not None:
         ck.unlink(missing_ok=True)
     return solver, wall
@@ -90,8 +85,8 @@ def solver_metrics(solver, wall) -> dict:
         # > 0: resumed from a checkpoint; the wall time covers every leg, except
         # those before a checkpoint older than wall_s (before 2026-12-14).
         # solver_wall_s is the time inside the steps (no checkpoints, no probes)
-        "resumed_at_step": int(getattr(solver, "resumed_at_step", 0)),
-        "time_per_step_s": float(wall / max(getattr(solver, "timed_steps", st.step), 1)),
+        "resumed_at_step": solver.resumed_at_step,
+        "time_per_step_s": float(wall / max(solver.timed_steps, 1)),
         "threads": int(numba.get_num_threads()),
         "ppe_iterations_mean": float(np.mean(s["ppe_iterations"])) if s["ppe_iterations"] else 0.0,
         "ppe_residual_max": float(np.max(s["ppe_residual"])) if s["ppe_residual"] else 0.0,

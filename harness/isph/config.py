@@ -76,10 +76,10 @@ class SolverConfig:
         """sigma = A u_ref dt / h, the diffusion number of the Fickian shift.
 
         The shift is explicit diffusion, D = A h |u| dt per step, so D / h^2 =
-        A |u| dt / h plays the role of the viscous number.  Its time error is
-        first order in sigma: Taylor-Green at 50^2 (A = 20, VISC-03) gives a
-        decay-rate error linear in dt below dt = 0.002 (sigma = 1.5), and above
-        it the shift saturates at :meth:`shift_clip`.  Where the CFL limit
+        A |u| dt / h plays the role of the viscous number.  Above about 1 the
+        shift saturates at :meth:`shift_clip`: in Taylor-Green at 50^2
+        (A = 20, VISC-03) 76 % of the shifts sit at the clip at sigma = 5,
+        17 % at sigma = 1.5, 0.3 % at 0.77 and none at 0.38.  Where the CFL limit
         sets the step (0.25 h / u_ref), sigma = 0.25 A, 5 at A = 20: the shift
         is then clip-limited where |u| ~ u_ref (the ``shift_clipped`` series
         says how often).  u_ref is the flow's speed scale; in the hydrostatic

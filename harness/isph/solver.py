@@ -111,11 +111,20 @@ class Solver:
         self.timers = defaultdict(float)
         self._nb = None
         self._clipped = 0.0
+        #: > 0: resumed from a checkpoint at this step
+        self.resumed_at_step = int(state.step)
+        # a checkpoint from before wall_s existed: the steps before it were not timed
+        self._untimed_steps = self.resumed_at_step if state.step and state.wall_s == 0.0 else 0
         if state.density_ref is None:
             state.density_ref = self._density(state.pos, self._neighbours(state.pos))
         for key in SERIES:
             state.series.setdefault(key, [])
         self.fluid = state.fluid
+
+    @property
+    def timed_steps(self) -> int:
+        """The steps that ``state.wall_s`` covers."""
+        return int(self.state.step) - self._untimed_steps
 
     # ------------------------------------------------------------ helpers
     def _neighbours(self, pos):

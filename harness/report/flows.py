@@ -143,10 +143,11 @@ def _error_vs_n(df, kind, out_dir):
 def _error_vs_dt(df, kind, out_dir):
     """With dt varied: each error against the step actually used, one line per
     (model, n, other parameters), so a time-step dependence is seen at once."""
-    if "dt" not in _variant_cols(df) or "dt_used" not in df:
+    variant = _variant_cols(df)
+    if "dt" not in variant or "dt_used" not in df:
         return []
     metrics = METRICS[kind]
-    others = ["model", "n"] + [c for c in _variant_cols(df) if c != "dt"]
+    others = ["model", "n"] + [c for c in variant if c != "dt"]
     fig, axes = plt.subplots(1, len(metrics), figsize=(4.2 * len(metrics) + 1.5, 3.8),
                              squeeze=False, layout="constrained")
     for ax, (metric, name) in zip(axes[0], metrics):
