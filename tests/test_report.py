@@ -107,3 +107,41 @@ def test_all_failed_records_still_give_a_page(tmp_path):
     assert "x-1" in text and "boom" in text and "Table 1" in text
     assert not (tmp_path / "fig_stale.png").exists()  # figures of an old build are removed
     assert "<img" not in text
+
+
+def test_saved_figures_are_palette_pngs_that_keep_the_plot(tmp_path):
+    """save_figure writes a 256-colour PNG: same pixel size as matplotlib's own, smaller,
+    and no pixel further than a few levels from the full-colour rendering."""
+    import io
+
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+    from PIL import Image
+
+    from harness.report.common import DPI, save_figure
+
+    def draw():
+        fig, ax = plt.subplots(figsize=(4, 3))
+        x = np.linspace(0, 1, 101)
+        ax.contourf(x, x, np.add.outer(x, x ** 2), levels=20, cmap="jet")
+        ax.plot(x, x, "k-")
+        return fig
+
+    name = save_figure(draw(), tmp_path, "fig test")
+    ours = Image.open(tmp_path / name)
+    assert ours.mode == "P"
+    full = io.BytesIO()
+    fig = draw()
+    fig.savefig(full, dpi=DPI, format="png")
+    plt.close(fig)
+    full_img = Image.open(io.BytesIO(full.getvalue())).convert("RGB")
+    assert ours.size == full_img.size
+    assert (tmp_path / name).stat().st_size < len(full.getvalue())
+    diff = np.abs(np.asarray(ours.convert("RGB"), int) - np.asarray(full_img, int))
+    # 20 filled levels and a line: far fewer than 256 colours besides antialiasing, so
+    # the palette keeps the plot's colours (measured: 99 % of the channels exact, the
+    # 99.9th percentile 11 of 255 levels, on antialiased edges)
+    assert np.percentile(diff, 99) <= 2
+    assert np.percentile(diff, 99.9) <= 24

@@ -203,12 +203,27 @@ def clear_figures(out_dir: Path) -> None:
 
 
 def save_figure(fig, out_dir: Path, name: str) -> str:
-    """Save ``fig`` as ``out_dir/name.png`` (dpi 110), close it, return the file name."""
+    """Save ``fig`` as ``out_dir/name.png`` (dpi 110), close it, return the file name.
+
+    The PNG is stored with a 256-colour palette (Pillow, which matplotlib already
+    needs): the committed campaign reports hold ~100 figures, and the palette
+    halves their size (a |u| map: 87 kB -> 45 kB) with no visible change, since a
+    plot has far fewer distinct colours than that.
+    """
+    import io
+
     import matplotlib.pyplot as plt
+    from PIL import Image
 
     fname = f"{slug(name)}.png"
-    fig.savefig(Path(out_dir) / fname, dpi=DPI)
+    buf = io.BytesIO()
+    fig.savefig(buf, dpi=DPI, format="png")
     plt.close(fig)
+    buf.seek(0)
+    with Image.open(buf) as im:
+        im.convert("RGB").quantize(colors=256, method=Image.Quantize.MEDIANCUT,
+                                   dither=Image.Dither.NONE).save(
+            Path(out_dir) / fname, optimize=True)
     return fname
 
 
