@@ -257,3 +257,41 @@ def test_pressure_solver_names_an_isolated_particle():
     x, ok = solver.solve(a[:2, :2], np.array([1.0, 0.0]), np.zeros(2), 0)
     assert ok and solver.last_reason == ""
     assert np.allclose(a[:2, :2] @ x, [1.0, 0.0], atol=1e-7)
+
+
+def test_both_amg_preconditioners_solve_the_wall_bounded_ppe_to_its_tolerance():
+    """Ruge-Stueben (default) and smoothed aggregation reach rtol on a cavity PPE above
+    AMG_MIN unknowns, agree to that tolerance, and Ruge-Stueben needs fewer iterations
+    (the reason it is the default; measured 5-8 against 11-13 at 10k-40k)."""
+    from harness.cases.cavity import cavity_layout
+    from harness.cases.isph_common import initial_state
+
+    n = 50
+    assert (n * n) > ppe.AMG_MIN
+    pos, vel, wall = cavity_layout(n)
+    cfg = SolverConfig(model="VISC-01", dx=1.0 / n, nu=1e-3, dt=2e-3)
+    s = Solver(cfg, initial_state(pos, vel, wall), series_every=10**9)
+    captured = {}
+    solve = s.pressure_solver.solve
+
+    def capture(a, rhs, x0, step, singular=False):
+        captured.update(a=a, rhs=rhs)
+        return solve(a, rhs, x0, step, singular)
+
+    s.pressure_solver.solve = capture
+    for _ in range(5):
+        s.step()
+    a, rhs = captured["a"], captured["rhs"]
+    out = {}
+    for method in ppe.AMG_METHODS:
+        solver = ppe.PressureSolver(rtol=1e-8, amg=method)
+        x, ok = solver.solve(a, rhs, np.zeros_like(rhs), 0)
+        assert ok and solver.last_residual <= 1e-8
+        out[method] = (x, solver.last_iterations)
+    (x_rs, it_rs), (x_sa, it_sa) = out["ruge_stuben"], out["smoothed_aggregation"]
+    assert np.abs(x_rs - x_sa).max() <= 1e-6 * np.abs(x_sa).max()
+    assert it_rs < it_sa
+    with pytest.raises(ValueError, match="unknown AMG method 'gmg'"):
+        ppe.PressureSolver(amg="gmg")
+    with pytest.raises(ValueError, match="ppe_amg must be one of"):
+        SolverConfig(model="VISC-01", dx=0.1, nu=1.0, ppe_amg="gmg")

@@ -4,6 +4,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 from ..operators import ALL_MODELS, ETA_FACTOR
+from .ppe import AMG_METHODS
 
 
 @dataclass(frozen=True)
@@ -18,7 +19,9 @@ class SolverConfig:
     Fickian shifting with coefficient ``shift_a`` (their A = 2), clipped to
     ``shift_max`` dx per step.  ``pressure_gradient``: "corrected" (Eqs.
     18-19 on P_j - P_i, insensitive to the pressure level) or "symmetric"
-    (Eq. 3).  ``amg_every``: steps between rebuilds of the AMG preconditioner.
+    (Eq. 3).  ``ppe_amg``: the PPE's AMG preconditioner (pyamg Ruge-Stueben or
+    smoothed aggregation, :data:`.ppe.AMG_METHODS`); ``amg_every``: steps between
+    its rebuilds.
     """
 
     model: str
@@ -40,6 +43,7 @@ class SolverConfig:
     shift_max: float = 0.1
     pressure_gradient: str = "corrected"
     ppe_rtol: float = 1e-8
+    ppe_amg: str = "ruge_stuben"
     ppe_maxiter: int = 2000
     amg_every: int = 10
     skin: float = 0.2
@@ -56,6 +60,9 @@ class SolverConfig:
             raise ValueError("pressure_gradient must be 'corrected' or 'symmetric'")
         if self.alpha_scaling not in ("step", "time"):
             raise ValueError(f"alpha_scaling must be 'step' or 'time', got {self.alpha_scaling!r}")
+        if self.ppe_amg not in AMG_METHODS:
+            raise ValueError(f"ppe_amg must be one of {', '.join(AMG_METHODS)}, "
+                             f"got {self.ppe_amg!r}")
         if not 0.0 <= self.alpha <= 1.0:
             raise ValueError(f"alpha must lie in [0, 1], got {self.alpha}")
 

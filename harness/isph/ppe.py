@@ -105,19 +105,42 @@ def source_printed(rho, alpha, dt, density_ratio, div_u):
 
 
 #: systems smaller than this use Jacobi-preconditioned CG: more iterations, but
-#: each is a bare sparse product, cheaper than pyamg's Python-level V-cycle
-#: (measured at 1.6k unknowns: 2-3 ms against 15 ms per solve)
-AMG_MIN = 8000
+#: each is a bare sparse product, cheaper than pyamg's Python-level V-cycle.
+#: Measured per cavity step (set-up every 10 steps included), Jacobi against
+#: Ruge-Stueben: 2.4 / 4.6 ms at 400 unknowns, 4.5 / 4.9 at 900, 7.8 / 7.9 at
+#: 1600, 20 / 13 at 3600, 42 / 22 at 6400 (smoothed aggregation, the earlier
+#: choice, lost to Jacobi up to about 8000).
+AMG_MIN = 2000
+
+
+#: the AMG hierarchies :class:`PressureSolver` can build.  Measured on one 40k
+#: cavity system (rtol 1e-8, one BLAS thread, the second core busy): Ruge-Stueben
+#: 6 CG iterations, solve 104 ms, set-up 159 ms; smoothed aggregation 12
+#: iterations, 201 ms, 228 ms.  The Eq. 14 matrix is an M-matrix-like
+#: Laplacian with a strong diagonal, the case classical AMG was made for.
+AMG_METHODS = ("ruge_stuben", "smoothed_aggregation")
+
+
+def _amg_hierarchy(a, method):
+    import pyamg
+
+    if method == "ruge_stuben":
+        return pyamg.ruge_stuben_solver(a)
+    return pyamg.smoothed_aggregation_solver(a, symmetry="symmetric")
 
 
 class PressureSolver:
-    """CG preconditioned by pyamg smoothed aggregation (rebuilt every few steps),
-    or by the diagonal (Jacobi) below AMG_MIN unknowns."""
+    """CG preconditioned by one V-cycle of a pyamg hierarchy (``amg``: one of
+    :data:`AMG_METHODS`, rebuilt every few steps), or by the diagonal (Jacobi)
+    below AMG_MIN unknowns."""
 
-    def __init__(self, rtol=1e-8, maxiter=2000, rebuild_every=10):
+    def __init__(self, rtol=1e-8, maxiter=2000, rebuild_every=10, amg="ruge_stuben"):
+        if amg not in AMG_METHODS:
+            raise ValueError(f"unknown AMG method {amg!r}; known: {', '.join(AMG_METHODS)}")
         self.rtol = rtol
         self.maxiter = maxiter
         self.rebuild_every = rebuild_every
+        self.amg = amg
         self._ml = None
         self._size = None
         self.last_iterations = 0
@@ -125,8 +148,6 @@ class PressureSolver:
         self.last_reason = ""
 
     def solve(self, a, rhs, x0, step, singular=False):
-        import pyamg
-
         self.last_reason = ""
         empty = int((a.diagonal() <= 0).sum())
         if empty:
@@ -142,7 +163,7 @@ class PressureSolver:
         else:
             if (self._ml is None or self._size != a.shape[0]
                     or step % self.rebuild_every == 0):
-                self._ml = pyamg.smoothed_aggregation_solver(a, symmetry="symmetric")
+                self._ml = _amg_hierarchy(a, self.amg)
                 self._size = a.shape[0]
             precond = self._ml.aspreconditioner(cycle="V")
         iters = [0]

@@ -107,7 +107,7 @@ class Solver:
                              "(so a resumed run rebuilds its preconditioner on the same steps)")
         self.series_every = max(1, int(series_every))
         self.pressure_solver = ppe.PressureSolver(config.ppe_rtol, config.ppe_maxiter,
-                                                  config.amg_every)
+                                                  config.amg_every, config.ppe_amg)
         self.timers = defaultdict(float)
         self._nb = None
         self._clipped = 0.0
