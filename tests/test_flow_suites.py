@@ -73,3 +73,33 @@ def test_failed_cases_are_listed_with_the_parameters_that_tell_them_apart():
     html = failed_section(records)["blocks"][1]["html"]
     assert ">dt<" in html and ">boom<" in html
     assert ">shift_a<" not in html            # the same in every record: not a column
+
+
+def test_seed_ensembles_are_reported_by_their_spread(tmp_path):
+    """seed is a case field the report was never told about: it is found from the case
+    class, and an ensemble over seeds gets min / median / max and the spread per
+    (n, model), computed from the records (values checked here by hand)."""
+    import re
+
+    import numpy as np
+
+    from harness.report.flows import _spread_table, _variant_cols
+
+    base = {"kind": "taylor_green", "status": "ok", "re": 100.0, "t_end": 2.0, "n": 50,
+            "amplitude": 1e-6}
+    errs = {"VISC-03": [0.010, 0.012, 0.017], "VISC-04": [0.011, 0.013, 0.020]}
+    records = [{**base, "case_id": f"{m}-{s}", "model": m, "seed": s,
+                "decay_rate_error": e, "l1_velocity_error": 10 * e}
+               for m, es in errs.items() for s, e in zip((1, 2, 3), es)]
+    df = records_frame(records)
+    assert _variant_cols(df) == ["seed"]
+    block = _spread_table(df, "taylor_green")
+    cells = re.findall(r"<td[^>]*>([^<]*)</td>", block["html"])
+    spread03 = (0.017 - 0.010) / 0.012
+    assert any(np.isclose(float(c), spread03, rtol=1e-2) for c in cells if c.strip()
+               and re.fullmatch(r"[-+0-9.e]+", c.strip()))
+    html = build_report({"name": "spread", "kind": "taylor_green", "path": "x.toml",
+                         "description": "d", "provenance": {}}, records, [], tmp_path / "r")
+    text = html.read_text()
+    assert "Spread over seeds" in text
+    assert "every case: one row per case" in text

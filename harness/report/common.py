@@ -116,7 +116,7 @@ def gates_section(gates: list[dict]) -> dict:
     return {"id": "gates", "title": "Gates", "blocks": blocks}
 
 
-def _case_params(record: dict) -> list:
+def case_params(record: dict) -> list:
     """The case fields of a record's kind, in order (metrics never count)."""
     from ..cases import KINDS
 
@@ -130,7 +130,7 @@ def failed_section(records: list[dict]) -> dict | None:
     if not bad:
         return None
     # the case parameters that differ between the records say which case each one is
-    varying = [k for k in _case_params(bad[0])
+    varying = [k for k in case_params(bad[0])
                if k in ("model", "n") or len({repr(r.get(k)) for r in records}) > 1]
     df = pd.DataFrame([{"case_id": r.get("case_id", ""),
                         **{k: r.get(k) for k in varying},

@@ -18,7 +18,7 @@ import pandas as pd  # noqa: E402
 
 from .. import analysis as A  # noqa: E402
 from .common import (  # noqa: E402
-    clear_figures, figure_block, orders_block, table_html, write_page)
+    case_params, clear_figures, figure_block, orders_block, table_html, write_page)
 from .figures import model_style  # noqa: E402
 
 #: per kind: (metric, label) pairs tabulated and plotted against n
@@ -43,12 +43,49 @@ PEERS = {"taylor_green": "PySPH's ISPH scheme (shifting every step): 50^2 decay-
 
 
 def _variant_cols(df):
-    """Case parameters other than model and n that vary within the records."""
-    skip = {"model", "n", "case_id", "suite", "kind", "status", "error", "traceback"}
-    params = [c for c in ("amplitude", "start", "re", "t_end", "h_factor", "kernel", "shift_a",
-                          "alpha_scaling", "dt") if c in df and c not in skip]
-    # a case's dt = 0 means "from the limits"; the step used is the metric dt_used
-    return [c for c in params if df[c].nunique() > 1]
+    """Case parameters other than model and n that vary within the records: the
+    fields of the records' case class (:data:`harness.cases.KINDS`), so a new case
+    field is seen without being listed here.  A case's dt = 0 means "from the
+    limits"; the step used is the metric dt_used."""
+    kind = df["kind"].iloc[0] if "kind" in df and len(df) else None
+    params = case_params({"kind": kind})
+    return [c for c in params if c not in ("model", "n") and c in df
+            and df[c].map(repr).nunique() > 1]
+
+
+def _spread_keys(df):
+    """With ``seed`` varied: the columns that define one ensemble (all but the seed)."""
+    variant = _variant_cols(df)
+    if "seed" not in variant:
+        return None
+    return ["n", "model"] + [c for c in variant if c != "seed"]
+
+
+def _spread_table(df, kind):
+    """Each metric's minimum, median and maximum over the seeds of one ensemble, and
+    the spread (max - min) / median: how far a round-off-sized change of the start
+    moves the result."""
+    keys = _spread_keys(df)
+    rows = []
+    for key, g in df.groupby(keys, dropna=False):
+        row = {c: _fmt(v) for c, v in zip(keys, key)}
+        row["seeds"] = int(g["seed"].nunique())
+        for metric, name in METRICS[kind]:
+            if metric not in g or not g[metric].notna().any():
+                continue
+            v = g[metric].dropna()
+            med = float(v.median())
+            row[f"{name}: min"] = float(v.min())
+            row[f"{name}: median"] = med
+            row[f"{name}: max"] = float(v.max())
+            row[f"{name}: spread"] = (float(v.max() - v.min()) / med) if med else np.nan
+        rows.append(row)
+    table = pd.DataFrame(rows).set_index(keys)
+    return {"type": "table", "title": "Spread over seeds (one row per ensemble)",
+            "html": table_html(table),
+            "notes": ["spread = (max - min) / median over the ensemble's cases. Two models "
+                      "whose medians differ by less than their spreads are not ranked by "
+                      "this flow."]}
 
 
 EXTRA = [("solver_wall_s", "solver wall time (s)"), ("time_per_step_s", "time per step (s)"),
@@ -64,23 +101,27 @@ def _fmt(v) -> str:
 
 
 def _study_table(df, kind, group_cols):
-    """One model, parameters varied: one row per case, one column per metric."""
-    index = [c for c in ["n"] + group_cols if c in df]
+    """Parameters varied: one row per case, one column per metric."""
+    several = df["model"].nunique() > 1
+    index = [c for c in ["n"] + (["model"] if several else []) + group_cols if c in df]
     cols = [(m, name) for m, name in METRICS[kind] + EXTRA
             if m in df and df[m].notna().any()]
     table = df.sort_values(index)
     labels = [table[c].map(_fmt) for c in index]
     table = table.set_index(labels)[[m for m, _ in cols]]
     table.columns = [name for _, name in cols]
-    model = df["model"].iloc[0]
+    who = "every case" if several else df["model"].iloc[0]
     notes = ["dt = 0: the step from the CFL and viscous limits."] if "dt" in index else []
-    return [{"type": "table", "title": f"{model}: one row per case",
+    return [{"type": "table", "title": f"{who}: one row per case",
              "html": table_html(table), "notes": notes}]
 
 
 def _tables(df, kind):
     blocks = []
     group_cols = _variant_cols(df)
+    if _spread_keys(df):
+        # an ensemble study: a section per seed would hide the point, the spread
+        return [_spread_table(df, kind)] + _study_table(df, kind, group_cols)
     if group_cols and df["model"].nunique() == 1:
         return _study_table(df, kind, group_cols)
     groups = df.groupby(group_cols) if group_cols else [((), df)]
@@ -120,15 +161,21 @@ def _error_vs_n(df, kind, out_dir):
     metrics = METRICS[kind]
     fig, axes = plt.subplots(1, len(metrics), figsize=(4.2 * len(metrics) + 1.5, 3.8),
                              squeeze=False, layout="constrained")
-    variant = _variant_cols(df)
+    variant = [c for c in _variant_cols(df) if c != "seed"]
+    ensembles = _spread_keys(df) is not None
     for ax, (metric, name) in zip(axes[0], metrics):
         for (model, *rest), g in df.groupby(["model"] + variant):
-            g = g.sort_values("n")
             st = model_style(model)
             ls = "-" if not rest or rest[0] == sorted(df[variant[0]].unique())[0] else "--"
-            lab = model + ("" if not rest else f" ({', '.join(map(str, rest))})")
-            ax.loglog(g["n"], g[metric].clip(lower=1e-16), ls, marker=st["marker"],
-                      color=st["color"], label=lab)
+            lab = model + ("" if not rest else f" ({', '.join(map(_fmt, rest))})")
+            by_n = g.groupby("n")[metric]
+            med = by_n.median().clip(lower=1e-16)
+            ax.loglog(med.index, med.to_numpy(), ls, marker=st["marker"], color=st["color"],
+                      label=lab)
+            if ensembles:
+                lo, hi = by_n.min().clip(lower=1e-16), by_n.max().clip(lower=1e-16)
+                ax.vlines(med.index, lo.to_numpy(), hi.to_numpy(), color=st["color"],
+                          alpha=0.6)
         ax.set_xlabel("n (particles per unit length)")
         ax.set_title(name, fontsize=9)
         ax.grid(True, which="both", alpha=0.3)
@@ -137,7 +184,8 @@ def _error_vs_n(df, kind, out_dir):
     return [figure_block(fig, out_dir, "fig_errors", "Errors against resolution",
                          "Each error measure against the number of particles per unit "
                          "length, log-log, one line per model (dashed: second value of the "
-                         "varied parameter, if any).")]
+                         "varied parameter, if any; with seeds varied, the line is the median "
+                         "over the seeds and the bar their range).")]
 
 
 def _error_vs_dt(df, kind, out_dir):
