@@ -211,3 +211,12 @@ def test_id_neutral_field_keeps_committed_ids_and_counts_when_set():
     suite = load_suite(root / "suites" / "cavity.toml")
     old = [r for r in suite_records(suite, Store(store)) if r["n"] == 40]
     assert old and all(r["alpha_scaling"] == "step" for r in old)
+
+
+def test_cli_output_cut_short_by_a_pipe_gives_no_traceback():
+    """harness list ... | head -1: the reader closes the pipe early; no traceback."""
+    suite = Path(__file__).resolve().parent.parent / "suites" / "patch.toml"  # 384 cases
+    proc = subprocess.run(f'"{sys.executable}" -m harness list "{suite}" | head -1',
+                          shell=True, capture_output=True, text=True, timeout=120)
+    assert proc.stdout.count("\n") == 1
+    assert "Traceback" not in proc.stderr and "BrokenPipe" not in proc.stderr, proc.stderr
