@@ -3,6 +3,7 @@ import dataclasses
 import html
 import re
 
+import numpy as np
 import pytest
 
 from harness.cases import PatchCase, case_id
@@ -145,3 +146,16 @@ def test_saved_figures_are_palette_pngs_that_keep_the_plot(tmp_path):
     # 99.9th percentile 11 of 255 levels, on antialiased edges)
     assert np.percentile(diff, 99) <= 2
     assert np.percentile(diff, 99.9) <= 24
+
+
+def test_richardson_extrapolation_of_the_reference_meshes():
+    """Exact for u(h) = u* + C h^p on meshes halved twice; None where the meshes do not
+    converge monotonically (no extrapolated line is drawn then)."""
+    from harness.report.cavity import _richardson
+
+    for p in (1.0, 1.7, 2.0):
+        h = np.array([1 / 32, 1 / 64, 1 / 128])
+        assert _richardson(-0.3161 + 0.4 * h**p) == pytest.approx(-0.3161, abs=1e-12)
+    assert _richardson([-0.30, -0.31, -0.305]) is None     # overshoot: not monotone
+    assert _richardson([-0.30, -0.31, -0.325]) is None     # differences growing
+    assert _richardson([-0.30, -0.31]) is None

@@ -319,29 +319,61 @@ def _fig_err(g, refs, cylinder, out_dir, tag):
     key = "err_u_min_of" if cylinder else "err_u_min"
     if key not in g or g[key].isna().all():
         return []
-    fig, ax = plt.subplots(figsize=(6.5, 4.5), layout="constrained")
+    fig, (ax, ax_u) = plt.subplots(1, 2, figsize=(12, 4.5), layout="constrained")
     for model in _models(g["model"]):
         m = g[g["model"] == model].sort_values("n").dropna(subset=[key])
         st = model_style(model)
         ax.loglog(m["n_fluid"], m[key], "-", marker=st["marker"], color=st["color"],
                   label=model)
+        ax_u.semilogx(m["n_fluid"], m["u_min"], "-", marker=st["marker"], color=st["color"],
+                      label=model)
     of = _openfoam_errors(refs, cylinder)
     col = "Err vs finest mesh" if cylinder else "Err vs Ghia"
     if not of.empty and of[col].notna().any():
         o = of.dropna(subset=[col])
         ax.loglog(o["cells"], o[col], "k--", marker="D", label="OpenFOAM (cells)")
+    if not of.empty:
+        ax_u.semilogx(of["cells"], of["u_min"], "k--", marker="D", label="OpenFOAM (cells)")
+        extrapolated = _richardson(of["u_min"].to_numpy())
+        if extrapolated is not None:
+            ax_u.axhline(extrapolated, color="k", ls=":", lw=1,
+                         label=f"OpenFOAM, Richardson ({extrapolated:.4f})")
+    if not cylinder and "ghia_u_min" in g and g["ghia_u_min"].notna().any():
+        ax_u.axhline(float(g["ghia_u_min"].dropna().iloc[0]), color="0.4", lw=1,
+                     label="Ghia et al. (1982)")
     ax.set_xlabel("N (fluid particles; OpenFOAM: cells)")
     ax.set_ylabel("Err = |u_min,n - u_min,ref|")
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(frameon=False, fontsize=8)
+    ax_u.set_xlabel("N (fluid particles; OpenFOAM: cells)")
+    ax_u.set_ylabel("u_min on x = 0.5 (signed)")
+    ax_u.grid(True, which="both", alpha=0.3)
+    ax_u.legend(frameon=False, fontsize=8)
     fig_no = "14" if cylinder else "10"
     ref_text = ("the finest committed OpenFOAM mesh (OpenFOAM's own points: its coarser "
                 "meshes against its finest)" if cylinder else
                 "Ghia et al. (1982), u_min of Table I")
     return [figure_block(fig, out_dir, f"fig_err_{tag}", f"Err(u_min) against particle number "
                          f"(Figure {fig_no})",
-                         f"Err = |ux_min,n - ux_min,ref| on x = 0.5 against {ref_text}, every "
-                         "model, log-log.")]
+                         f"Left: Err = |ux_min,n - ux_min,ref| on x = 0.5 against {ref_text}, "
+                         "every model, log-log. Right: u_min itself, signed, so a model that "
+                         "passes the reference (Err dipping to zero, then rising) is seen as "
+                         "such; dotted, OpenFOAM's Richardson extrapolation from its three "
+                         "finest meshes, where they converge monotonically.")]
+
+
+def _richardson(values) -> float | None:
+    """The Richardson extrapolation of the last three values of a sequence on meshes
+    refined by 2, or None unless they converge monotonically (same-sign differences
+    that shrink)."""
+    if len(values) < 3:
+        return None
+    u1, u2, u3 = (float(v) for v in values[-3:])
+    d1, d2 = u2 - u1, u3 - u2
+    if d1 == 0 or d2 == 0 or np.sign(d1) != np.sign(d2) or abs(d2) >= abs(d1):
+        return None
+    order = np.log(d1 / d2) / np.log(2.0)
+    return u3 + d2 / (2.0 ** order - 1.0)
 
 
 def _fig_history(g, out_dir, tag):
