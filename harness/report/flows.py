@@ -167,7 +167,8 @@ def _error_vs_n(df, kind, out_dir):
         for (model, *rest), g in df.groupby(["model"] + variant):
             st = model_style(model)
             ls = "-" if not rest or rest[0] == sorted(df[variant[0]].unique())[0] else "--"
-            lab = model + ("" if not rest else f" ({', '.join(map(_fmt, rest))})")
+            lab = model + ("" if not rest else " (" + ", ".join(
+                f"{c} = {_fmt(v)}" for c, v in zip(variant, rest)) + ")")
             by_n = g.groupby("n")[metric]
             med = by_n.median().clip(lower=1e-16)
             ax.loglog(med.index, med.to_numpy(), ls, marker=st["marker"], color=st["color"],
