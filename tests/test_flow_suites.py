@@ -83,7 +83,8 @@ def test_seed_ensembles_are_reported_by_their_spread(tmp_path):
 
     import numpy as np
 
-    from harness.report.flows import _spread_table, _variant_cols
+    from harness.report.common import spread_table, varied_params
+    from harness.report.flows import METRICS
 
     base = {"kind": "taylor_green", "status": "ok", "re": 100.0, "t_end": 2.0, "n": 50,
             "amplitude": 1e-6}
@@ -92,8 +93,8 @@ def test_seed_ensembles_are_reported_by_their_spread(tmp_path):
                 "decay_rate_error": e, "l1_velocity_error": 10 * e}
                for m, es in errs.items() for s, e in zip((1, 2, 3), es)]
     df = records_frame(records)
-    assert _variant_cols(df) == ["seed"]
-    block = _spread_table(df, "taylor_green")
+    assert varied_params(df) == ["seed"]
+    block = spread_table(df, METRICS["taylor_green"])
     cells = re.findall(r"<td[^>]*>([^<]*)</td>", block["html"])
     spread03 = (0.017 - 0.010) / 0.012
     assert any(np.isclose(float(c), spread03, rtol=1e-2) for c in cells if c.strip()
@@ -103,3 +104,46 @@ def test_seed_ensembles_are_reported_by_their_spread(tmp_path):
     text = html.read_text()
     assert "Spread over seeds" in text
     assert "every case: one row per case" in text
+
+
+def test_cavity_seed_ensembles_get_a_spread_section_and_one_figure_set(tmp_path):
+    """A cavity ensemble over seeds (a tiny real run: 16^2, Re = 100, t = 0.3): the report
+    tabulates each metric's spread over the seeds and draws the figures of one seed per
+    ensemble, not a section per seed."""
+    import re
+
+    import numpy as np
+
+    text = """name = "cavity_spread_tiny"
+kind = "cavity"
+description = "tiny"
+[defaults]
+re = 100.0
+t_end = 0.3
+n = 16
+model = "VISC-03"
+[[cases]]
+amplitude = 0.0
+[[cases]]
+amplitude = 1e-6
+seed = [1, 2]
+"""
+    path = tmp_path / "s.toml"
+    path.write_text(text)
+    suite = load_suite(path)
+    store = Store(tmp_path / "store")
+    summary = run_suite(suite, store, progress=False)
+    assert not summary.failed, summary.failed
+    records = suite_records(suite, store)
+    assert len(records) == 3
+    u_min = {r["seed"]: r["u_min"] for r in records if r["amplitude"] > 0}
+    assert u_min[1] != u_min[2]
+    html = build_report(suite_meta(suite), records, [], tmp_path / "report")
+    page = html.read_text()
+    assert "Reproducibility: spread over seeds" in page
+    spread = abs(u_min[1] - u_min[2]) / abs(np.median(list(u_min.values())))
+    cells = [float(c) for c in re.findall(r"<td[^>]*>\s*([-+0-9.e]+)\s*</td>", page)
+             if re.fullmatch(r"[-+]?[0-9.]+(e[-+]?[0-9]+)?", c) and c.count(".") <= 1]
+    assert any(np.isclose(c, spread, rtol=1e-2) for c in cells), spread
+    # sections: the lattice and the perturbed ensemble (one seed drawn), not three
+    assert len(list(html.parent.glob("fig_maps_*.png"))) == 2

@@ -160,6 +160,57 @@ def test_alpha_as_printed_or_as_a_fixed_relaxation_time():
         SolverConfig(model="VISC-01", dx=0.02, nu=0.01, alpha_scaling="never")
 
 
+def test_advective_alpha_scales_below_the_cfl_step_only():
+    """"advective" keeps alpha at the CFL step cfl h / u_ref and scales it below,
+    also where the viscous limit sets the step (nu = 1, dx = 1/40: the viscous step
+    is 1/62 of the CFL step, so alpha there is 0.01 / 62); "time" would keep the
+    full alpha at that viscous step."""
+    kw = dict(model="VISC-03", dx=1 / 40, nu=1.0)
+    adv = SolverConfig(**kw, alpha_scaling="advective")
+    timed = SolverConfig(**kw, alpha_scaling="time")
+    h = 1.3 / 40
+    assert adv.advective_step() == pytest.approx(0.25 * h)
+    assert adv.limit_step() == pytest.approx(0.125 * h**2)
+    dt = adv.time_step()
+    assert timed.alpha_effective(dt) == 0.01
+    assert adv.alpha_effective(dt) == pytest.approx(0.01 * 0.125 * h / 0.25)
+    assert adv.alpha_effective(adv.advective_step()) == 0.01
+    # a CFL-limited flow (Taylor-Green at Re = 100, 50^2) is the same under all three
+    tg = dict(model="VISC-03", dx=0.02, nu=0.01)
+    step_tg = SolverConfig(**tg).time_step()
+    assert step_tg == SolverConfig(**tg).advective_step()
+    assert {SolverConfig(**tg, alpha_scaling=a).alpha_effective(step_tg)
+            for a in ("step", "time", "advective")} == {0.01}
+
+
+def test_printed_alpha_at_the_viscous_step_drives_normal_flow_in_couette():
+    """Why "advective" exists (see SolverConfig.alpha_effective).  Couette start-up
+    at n = 40 (nu = 1, shifting on): a parallel flow, so every normal velocity is
+    spurious.  Rows sliding past the resting wall rows change the summation
+    density near the walls by ~1 % at incompressible spacing; Eq. 13's alpha at
+    the viscous step (1/62 of the CFL step) turns that into normal velocities
+    several times those with the relaxation time of the CFL step.  Measured to
+    t = 0.1: max |v| 1.5e-2 against 3.8e-3 (alpha = 0: 3.7e-3)."""
+    from harness.cases.channel import CouetteCase, channel_layout
+    from harness.cases.isph_common import config_for, initial_state
+
+    pos, wall = channel_layout(40)
+
+    def vy_max(scaling):
+        case = CouetteCase(model="VISC-03", n=40, alpha_scaling=scaling)
+        vel = np.zeros_like(pos)
+        vel[wall & (pos[:, 1] > 1), 0] = 1.0
+        cfg = config_for(case, nu=1.0, u_ref=1.0, period=(1.0, 0.0))
+        s = Solver(cfg, initial_state(pos.copy(), vel, wall.copy()), series_every=100)
+        s.run(0.1)
+        return float(np.abs(s.state.velocity[s.fluid, 1]).max())
+
+    printed, advective = vy_max("step"), vy_max("advective")
+    # 2x: the measured ratio is 4; either variant's v at t = 0.1 is already >> round-off
+    assert printed > 2.0 * advective
+    assert advective < 1e-2
+
+
 def test_the_ppe_uses_the_scaled_alpha():
     """One step of a disordered periodic box at dt = limit/10: the pressure with
     alpha_scaling = "time" equals the pressure of a run with alpha = 0.001 as

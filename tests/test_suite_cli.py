@@ -206,11 +206,13 @@ def test_id_neutral_field_keeps_committed_ids_and_counts_when_set():
     store = root / "reports" / "records"
     case = CavityCase(model="VISC-01", n=40, re=1000.0, t_end=40.0)
     assert (store / "cavity" / f"{case_id(case)}.json").exists()
-    assert case_id(CavityCase(model="VISC-01", n=40, re=1000.0, t_end=40.0,
-                              alpha_scaling="time")) != case_id(case)
+    for later in (dict(alpha_scaling="time"), dict(amplitude=1e-6), dict(amplitude=1e-6, seed=2)):
+        assert case_id(CavityCase(model="VISC-01", n=40, re=1000.0, t_end=40.0,
+                                  **later)) != case_id(case), later
     suite = load_suite(root / "suites" / "cavity.toml")
     old = [r for r in suite_records(suite, Store(store)) if r["n"] == 40]
-    assert old and all(r["alpha_scaling"] == "step" for r in old)
+    assert old and all(r["alpha_scaling"] == "step" and r["amplitude"] == 0.0
+                       and r["seed"] == 1 for r in old)
 
 
 def test_cli_output_cut_short_by_a_pipe_gives_no_traceback():

@@ -100,10 +100,14 @@ class CavityCase:
     h_factor: float = 1.3
     dt: float = 0.0
     shift_a: float = 20.0
-    alpha_scaling: str = id_neutral("step")  # Eq. 13 alpha: "step" or "time"
+    alpha_scaling: str = id_neutral("step")  # Eq. 13 alpha: "step", "time" or "advective"
     stop_at_steady: bool = False
     steady_tol: float = 1e-5
     checkpoint_every: int = 1000
+    # fluid particles start at r + amplitude (Rn - 1/2) dx (particles.perturb, Halton
+    # with this seed): a round-off-sized amplitude measures how reproducible a result is
+    amplitude: float = id_neutral(0.0)
+    seed: int = id_neutral(1)
 
     def __post_init__(self):
         validate_common(self)
@@ -111,13 +115,18 @@ class CavityCase:
         require(self.steady_tol > 0, "steady_tol", self.steady_tol, "must be > 0")
         require(self.checkpoint_every >= 0, "checkpoint_every", self.checkpoint_every,
                 "must be >= 0 (0: no checkpoints)")
+        # half a spacing keeps every fluid particle inside the walls' first row
+        require(0 <= self.amplitude <= 0.5, "amplitude", self.amplitude, "must lie in [0, 0.5]")
 
     def label(self) -> str:
         geo = "cylinder" if self.cylinder else "cavity"
-        return f"{geo}-re{self.re:g}-{self.model}-n{self.n}"
+        dis = f"-a{self.amplitude:g}-s{self.seed}" if self.amplitude else ""
+        return f"{geo}-re{self.re:g}-{self.model}-n{self.n}{dis}"
 
     def run(self) -> dict:
         pos, vel, wall = cavity_layout(self.n, self.cylinder)
+        fluid = ~wall
+        pos[fluid] = particles.perturb(pos[fluid], 1.0 / self.n, self.amplitude, self.seed)
         cfg = config_for(self, nu=1.0 / self.re, u_ref=1.0)
         every = self.checkpoint_every - self.checkpoint_every % cfg.amg_every
         steady = {"t": None}

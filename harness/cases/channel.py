@@ -59,7 +59,7 @@ class _ChannelCase:
     h_factor: float = 1.3
     dt: float = 0.0
     shift_a: float = 20.0
-    alpha_scaling: str = id_neutral("step")  # Eq. 13 alpha: "step" or "time"
+    alpha_scaling: str = id_neutral("step")  # Eq. 13 alpha: "step", "time" or "advective"
 
     def __post_init__(self):
         validate_common(self)

@@ -34,7 +34,7 @@ class HydrostaticCase:
     h_factor: float = 1.3
     dt: float = 0.0
     shift_a: float = 20.0
-    alpha_scaling: str = id_neutral("step")  # Eq. 13 alpha: "step" or "time"
+    alpha_scaling: str = id_neutral("step")  # Eq. 13 alpha: "step", "time" or "advective"
     nu: float = 0.01
     start: str = "rest"
 

@@ -8,6 +8,7 @@ import numba
 import numpy as np
 
 from ..isph import FlowState, Solver, SolverConfig
+from ..isph.config import ALPHA_SCALINGS
 from .base import case_id, require
 
 def checkpoint_dir() -> Path:
@@ -28,8 +29,9 @@ def validate_common(case):
     require(case.h_factor > 0, "h_factor", case.h_factor, "must be > 0")
     require(case.dt >= 0, "dt", case.dt, "must be >= 0 (0: from the CFL and viscous limits)")
     require(case.shift_a >= 0, "shift_a", case.shift_a, "must be >= 0 (0: no shifting)")
-    require(case.alpha_scaling in ("step", "time"), "alpha_scaling", case.alpha_scaling,
-            "'step' (Eq. 13 as printed) or 'time' (alpha scaled with dt below the limit step)")
+    require(case.alpha_scaling in ALPHA_SCALINGS, "alpha_scaling", case.alpha_scaling,
+            "'step' (Eq. 13 as printed), 'time' (alpha scaled with dt below the limit "
+            "step) or 'advective' (below the CFL step)")
 
 
 def config_for(case, *, nu, u_ref, gravity=(0.0, 0.0), period=()):

@@ -6,6 +6,9 @@ from dataclasses import dataclass, field
 from ..operators import ALL_MODELS, ETA_FACTOR
 from .ppe import AMG_METHODS
 
+#: how Eq. 13's alpha depends on dt (SolverConfig.alpha_effective)
+ALPHA_SCALINGS = ("step", "time", "advective")
+
 
 @dataclass(frozen=True)
 class SolverConfig:
@@ -13,8 +16,9 @@ class SolverConfig:
 
     ``alpha``: weight of the density-invariance term of the mixed PPE source
     (Eq. 13; the paper's 0.01); ``alpha_scaling`` "step" (as printed: the
-    same alpha at every dt) or "time" (scaled with dt below the limit step,
-    :meth:`alpha_effective`).  ``dt``: fixed time step, or None for
+    same alpha at every dt), "time" (scaled with dt below the limit step) or
+    "advective" (scaled with dt below the advective step), see
+    :meth:`alpha_effective`.  ``dt``: fixed time step, or None for
     min(cfl h / u_ref, visc h^2 / nu).  ``shifting``: Lind et al. (2012)
     Fickian shifting with coefficient ``shift_a`` (their A = 2), clipped to
     ``shift_max`` dx per step.  ``pressure_gradient``: "corrected" (Eqs.
@@ -58,8 +62,9 @@ class SolverConfig:
                 raise ValueError(f"{name} must be > 0, got {getattr(self, name)!r}")
         if self.pressure_gradient not in ("corrected", "symmetric"):
             raise ValueError("pressure_gradient must be 'corrected' or 'symmetric'")
-        if self.alpha_scaling not in ("step", "time"):
-            raise ValueError(f"alpha_scaling must be 'step' or 'time', got {self.alpha_scaling!r}")
+        if self.alpha_scaling not in ALPHA_SCALINGS:
+            raise ValueError(f"alpha_scaling must be one of {', '.join(ALPHA_SCALINGS)}, "
+                             f"got {self.alpha_scaling!r}")
         if self.ppe_amg not in AMG_METHODS:
             raise ValueError(f"ppe_amg must be one of {', '.join(AMG_METHODS)}, "
                              f"got {self.ppe_amg!r}")
@@ -96,9 +101,13 @@ class SolverConfig:
         dt = self.time_step() if dt is None else dt
         return self.shift_a * self.u_ref * dt / self.h if self.shifting else 0.0
 
+    def advective_step(self) -> float:
+        """The CFL limit alone, cfl h / u_ref."""
+        return self.cfl * self.h / self.u_ref
+
     def limit_step(self) -> float:
         """The step from the CFL and viscous limits, min(cfl h/u_ref, visc h^2/nu)."""
-        return min(self.cfl * self.h / self.u_ref, self.visc_number * self.h**2 / self.nu)
+        return min(self.advective_step(), self.visc_number * self.h**2 / self.nu)
 
     def time_step(self) -> float:
         if self.dt is not None:
@@ -122,7 +131,20 @@ class SolverConfig:
         relaxation time stays limit_step / alpha whatever dt (Taylor-Green
         as above: 0.42 %, 1.1 %).  At the limit step both are the paper's
         alpha, so runs with the default step are the same under either.
+
+        "advective": ``alpha dt / advective_step`` below the CFL step, so the
+        relaxation time is advective_step / alpha also where the viscous limit
+        sets the step.  It differs from "time" only there: in the channel
+        flows (nu = 1) the viscous step at n = 40 is 1/62 of the CFL step, and
+        the printed alpha, 62 times stronger per unit time, turns the
+        summation density's near-wall artefact (rows sliding past the wall
+        rows: rho*/rho_0 swings by 1-1.6 % at incompressible spacing) into
+        normal velocities of 4e-2 U with shifting (4e-3 without).  Couette,
+        VISC-03, n = 40, steady relative L2 error: "step" 2.9e-3, "advective"
+        4.6e-4, alpha = 0 5.0e-4, no shifting 4.8e-4.  Where the CFL limit sets
+        the step (cavity, Taylor-Green at 50^2, the tank) all three agree.
         """
         if self.alpha_scaling == "step":
             return self.alpha
-        return self.alpha * min(1.0, dt / self.limit_step())
+        ref = self.limit_step() if self.alpha_scaling == "time" else self.advective_step()
+        return self.alpha * min(1.0, dt / ref)

@@ -24,12 +24,11 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
-import dataclasses  # noqa: E402
 
 from .. import analysis as A  # noqa: E402
-from ..cases.cavity import CavityCase  # noqa: E402
 from .common import (  # noqa: E402
-    clear_figures, figure_block, orders_block, slug, table_html, write_page)
+    clear_figures, ensemble_keys, figure_block, orders_block, slug, spread_table, table_html,
+    varied_params, write_page)
 from .figures import _models, model_style  # noqa: E402
 
 GHIA_METRICS = [("err_u_min", "Err = |u_min - u_min,Ghia|"),
@@ -56,9 +55,6 @@ PAPER = {
            "smallest Err(u_min) against OpenFOAM, and every model's Err falls with "
            "particle number. Figures 13 and 14 are plots without tabulated values."),
 }
-#: case parameters besides model, n and the flow that split the records into sections
-VARIANTS = tuple(f.name for f in dataclasses.fields(CavityCase)
-                 if f.name not in ("model", "n", "re", "cylinder"))
 PEER_RE100 = ("Peer to beat at Re = 100 (PySPH's cavity example, transport-velocity WCSPH, "
               "t = 10, measured on this machine): 50^2 |u_min - (-0.21090)| = 0.009, RMS "
               "0.0137, 164 s; 100^2 0.0013, 0.0064, 1207 s.")
@@ -422,6 +418,19 @@ def _failed_text(failed) -> str:
             + "; ".join(parts) + ".")
 
 
+def _spread_section(df):
+    """Min / median / max over the seeds of each ensemble, and the spread."""
+    cylinder = bool(df["cylinder"].iloc[0])
+    metrics = [("u_min", "u_min")] + (OF_METRICS if cylinder else GHIA_METRICS + OF_METRICS)
+    block = spread_table(df, metrics)
+    block["notes"].append(
+        "Each ensemble: the same case started from fluid positions moved by a "
+        "round-off-sized amplitude (times dx) with different Halton seeds. A "
+        "difference between two runs (two models, two time steps) smaller than this "
+        "spread is not resolved by one run of each.")
+    return {"id": "spread", "title": "Reproducibility: spread over seeds", "blocks": [block]}
+
+
 def _flow_section(g, cylinder, re, out_dir, failed=(), extra=None):
     name = ("Cavity with a cylinder" if cylinder else "Lid-driven cavity") + f", Re = {re:g}"
     for k, v in (extra or {}).items():
@@ -488,7 +497,14 @@ def build(suite: dict, records: list[dict], gates: list[dict], out_dir):
         if "cylinder" not in df:
             df["cylinder"] = False
         # parameters other than model and n that vary get a section each
-        variants = [c for c in VARIANTS if c in df and df[c].nunique(dropna=False) > 1]
+        variants = [c for c in varied_params(df) if c not in ("re", "cylinder")]
+        if "seed" in variants:
+            # an ensemble over seeds: its spread is the result; the figures show one
+            # seed of each ensemble (the smallest), not a section per seed
+            sections.append(_spread_section(df))
+            keys = [k for k in ensemble_keys(df) if k in df]
+            df = df[df["seed"] == df.groupby(keys, dropna=False)["seed"].transform("min")]
+            variants.remove("seed")
         for key, g in df.groupby(["cylinder", "re"] + variants, dropna=False):
             cyl, re, *vals = key
             extra = dict(zip(variants, vals))

@@ -124,6 +124,59 @@ def case_params(record: dict) -> list:
     return [f.name for f in dataclasses.fields(cls)] if cls is not None else []
 
 
+def varied_params(df):
+    """Case parameters other than model and n that vary within the records: the
+    fields of the records' case class (:data:`harness.cases.KINDS`), so a new case
+    field is seen without being listed here.  A case's dt = 0 means "from the
+    limits"; the step used is the metric dt_used."""
+    kind = df["kind"].iloc[0] if "kind" in df and len(df) else None
+    params = case_params({"kind": kind})
+    return [c for c in params if c not in ("model", "n") and c in df
+            and df[c].map(repr).nunique() > 1]
+
+
+def ensemble_keys(df):
+    """With ``seed`` varied: the columns that define one ensemble (all but the seed)."""
+    variant = varied_params(df)
+    if "seed" not in variant:
+        return None
+    return ["n", "model"] + [c for c in variant if c != "seed"]
+
+
+def spread_table(df, metrics):
+    """Each metric's minimum, median and maximum over the seeds of one ensemble, and
+    the spread (max - min) / median: how far a round-off-sized change of the start
+    moves the result."""
+    keys = ensemble_keys(df)
+    rows = []
+    for key, g in df.groupby(keys, dropna=False):
+        row = {c: fmt_param(v) for c, v in zip(keys, key)}
+        row["seeds"] = int(g["seed"].nunique())
+        for metric, name in metrics:
+            if metric not in g or not g[metric].notna().any():
+                continue
+            v = g[metric].dropna()
+            med = float(v.median())
+            row[f"{name}: min"] = float(v.min())
+            row[f"{name}: median"] = med
+            row[f"{name}: max"] = float(v.max())
+            row[f"{name}: spread"] = (float(v.max() - v.min()) / abs(med)) if med else np.nan
+        rows.append(row)
+    table = pd.DataFrame(rows).set_index(keys)
+    return {"type": "table", "title": "Spread over seeds (one row per ensemble)",
+            "html": table_html(table),
+            "notes": ["spread = (max - min) / median over the ensemble's cases. Two models "
+                      "whose medians differ by less than their spreads are not ranked by "
+                      "this flow."]}
+
+
+def fmt_param(v) -> str:
+    """A parameter value for a label: numbers compactly, anything else as text."""
+    if isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, bool):
+        return f"{v:g}"
+    return str(v)
+
+
 def failed_section(records: list[dict]) -> dict | None:
     """The records whose status is not "ok" (excluded from every other section)."""
     bad = [r for r in records if r.get("status") != "ok"]

@@ -18,7 +18,8 @@ import pandas as pd  # noqa: E402
 
 from .. import analysis as A  # noqa: E402
 from .common import (  # noqa: E402
-    case_params, clear_figures, figure_block, orders_block, table_html, write_page)
+    clear_figures, ensemble_keys, figure_block, fmt_param, orders_block, spread_table,
+    table_html, varied_params, write_page)
 from .figures import model_style  # noqa: E402
 
 #: per kind: (metric, label) pairs tabulated and plotted against n
@@ -42,62 +43,9 @@ PEERS = {"taylor_green": "PySPH's ISPH scheme (shifting every step): 50^2 decay-
                          "error 0.7 %, L1 3.0 %, 11 s; 100^2 0.2 %, 0.47 %, 148 s."}
 
 
-def _variant_cols(df):
-    """Case parameters other than model and n that vary within the records: the
-    fields of the records' case class (:data:`harness.cases.KINDS`), so a new case
-    field is seen without being listed here.  A case's dt = 0 means "from the
-    limits"; the step used is the metric dt_used."""
-    kind = df["kind"].iloc[0] if "kind" in df and len(df) else None
-    params = case_params({"kind": kind})
-    return [c for c in params if c not in ("model", "n") and c in df
-            and df[c].map(repr).nunique() > 1]
-
-
-def _spread_keys(df):
-    """With ``seed`` varied: the columns that define one ensemble (all but the seed)."""
-    variant = _variant_cols(df)
-    if "seed" not in variant:
-        return None
-    return ["n", "model"] + [c for c in variant if c != "seed"]
-
-
-def _spread_table(df, kind):
-    """Each metric's minimum, median and maximum over the seeds of one ensemble, and
-    the spread (max - min) / median: how far a round-off-sized change of the start
-    moves the result."""
-    keys = _spread_keys(df)
-    rows = []
-    for key, g in df.groupby(keys, dropna=False):
-        row = {c: _fmt(v) for c, v in zip(keys, key)}
-        row["seeds"] = int(g["seed"].nunique())
-        for metric, name in METRICS[kind]:
-            if metric not in g or not g[metric].notna().any():
-                continue
-            v = g[metric].dropna()
-            med = float(v.median())
-            row[f"{name}: min"] = float(v.min())
-            row[f"{name}: median"] = med
-            row[f"{name}: max"] = float(v.max())
-            row[f"{name}: spread"] = (float(v.max() - v.min()) / med) if med else np.nan
-        rows.append(row)
-    table = pd.DataFrame(rows).set_index(keys)
-    return {"type": "table", "title": "Spread over seeds (one row per ensemble)",
-            "html": table_html(table),
-            "notes": ["spread = (max - min) / median over the ensemble's cases. Two models "
-                      "whose medians differ by less than their spreads are not ranked by "
-                      "this flow."]}
-
-
 EXTRA = [("solver_wall_s", "solver wall time (s)"), ("time_per_step_s", "time per step (s)"),
          ("shift_number", "shift diffusion number A U dt / h"),
          ("shift_clipped_mean", "fraction of shifts at the clip")]
-
-
-def _fmt(v) -> str:
-    """A parameter value for a label: numbers compactly, anything else as text."""
-    if isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, bool):
-        return f"{v:g}"
-    return str(v)
 
 
 def _study_table(df, kind, group_cols):
@@ -107,7 +55,7 @@ def _study_table(df, kind, group_cols):
     cols = [(m, name) for m, name in METRICS[kind] + EXTRA
             if m in df and df[m].notna().any()]
     table = df.sort_values(index)
-    labels = [table[c].map(_fmt) for c in index]
+    labels = [table[c].map(fmt_param) for c in index]
     table = table.set_index(labels)[[m for m, _ in cols]]
     table.columns = [name for _, name in cols]
     who = "every case" if several else df["model"].iloc[0]
@@ -118,10 +66,10 @@ def _study_table(df, kind, group_cols):
 
 def _tables(df, kind):
     blocks = []
-    group_cols = _variant_cols(df)
-    if _spread_keys(df):
+    group_cols = varied_params(df)
+    if ensemble_keys(df):
         # an ensemble study: a section per seed would hide the point, the spread
-        return [_spread_table(df, kind)] + _study_table(df, kind, group_cols)
+        return [spread_table(df, METRICS[kind])] + _study_table(df, kind, group_cols)
     if group_cols and df["model"].nunique() == 1:
         return _study_table(df, kind, group_cols)
     groups = df.groupby(group_cols) if group_cols else [((), df)]
@@ -161,14 +109,14 @@ def _error_vs_n(df, kind, out_dir):
     metrics = METRICS[kind]
     fig, axes = plt.subplots(1, len(metrics), figsize=(4.2 * len(metrics) + 1.5, 3.8),
                              squeeze=False, layout="constrained")
-    variant = [c for c in _variant_cols(df) if c != "seed"]
-    ensembles = _spread_keys(df) is not None
+    variant = [c for c in varied_params(df) if c != "seed"]
+    ensembles = ensemble_keys(df) is not None
     for ax, (metric, name) in zip(axes[0], metrics):
         for (model, *rest), g in df.groupby(["model"] + variant):
             st = model_style(model)
             ls = "-" if not rest or rest[0] == sorted(df[variant[0]].unique())[0] else "--"
             lab = model + ("" if not rest else " (" + ", ".join(
-                f"{c} = {_fmt(v)}" for c, v in zip(variant, rest)) + ")")
+                f"{c} = {fmt_param(v)}" for c, v in zip(variant, rest)) + ")")
             by_n = g.groupby("n")[metric]
             med = by_n.median().clip(lower=1e-16)
             ax.loglog(med.index, med.to_numpy(), ls, marker=st["marker"], color=st["color"],
@@ -192,7 +140,7 @@ def _error_vs_n(df, kind, out_dir):
 def _error_vs_dt(df, kind, out_dir):
     """With dt varied: each error against the step actually used, one line per
     (model, n, other parameters), so a time-step dependence is seen at once."""
-    variant = _variant_cols(df)
+    variant = varied_params(df)
     if "dt" not in variant or "dt_used" not in df:
         return []
     metrics = METRICS[kind]
@@ -204,7 +152,7 @@ def _error_vs_dt(df, kind, out_dir):
             g = g.sort_values("dt_used")
             if g[metric].notna().sum() < 2:
                 continue
-            lab = ", ".join(str(v) if c == "model" else f"{c} = {_fmt(v)}"
+            lab = ", ".join(str(v) if c == "model" else f"{c} = {fmt_param(v)}"
                             for c, v in zip(others, key))
             ax.loglog(g["dt_used"], g[metric].clip(lower=1e-16), "o-", label=lab)
         ax.xaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
