@@ -111,10 +111,14 @@ def _error_vs_n(df, kind, out_dir):
                              squeeze=False, layout="constrained")
     variant = [c for c in varied_params(df) if c != "seed"]
     ensembles = ensemble_keys(df) is not None
+    # one line style per combination of the varied parameters, the same for every model
+    combos = sorted({tuple(map(repr, k)) for k in df[variant].itertuples(index=False)}) \
+        if variant else [()]
+    styles = ["-", "--", ":", "-."]
     for ax, (metric, name) in zip(axes[0], metrics):
         for (model, *rest), g in df.groupby(["model"] + variant):
             st = model_style(model)
-            ls = "-" if not rest or rest[0] == sorted(df[variant[0]].unique())[0] else "--"
+            ls = styles[combos.index(tuple(map(repr, rest))) % len(styles)] if rest else "-"
             lab = model + ("" if not rest else " (" + ", ".join(
                 f"{c} = {fmt_param(v)}" for c, v in zip(variant, rest)) + ")")
             by_n = g.groupby("n")[metric]
@@ -132,8 +136,8 @@ def _error_vs_n(df, kind, out_dir):
     fig.suptitle(f"{TITLES[kind]}: errors against resolution")
     return [figure_block(fig, out_dir, "fig_errors", "Errors against resolution",
                          "Each error measure against the number of particles per unit "
-                         "length, log-log, one line per model (dashed: second value of the "
-                         "varied parameter, if any; with seeds varied, the line is the median "
+                         "length, log-log, one line per model (line style: the values of the "
+                         "varied parameters, as in the legend; with seeds varied, the line is the median "
                          "over the seeds and the bar their range).")]
 
 
