@@ -124,6 +124,42 @@ def test_shifting_leaves_a_lattice_alone_and_regularises_disorder():
     assert spread(pos) < 0.7 * before
 
 
+@pytest.mark.parametrize("amplitude", [0.0, 0.5])
+def test_second_order_carry_removes_the_anti_diffusion_of_the_first_order_one(amplitude):
+    """The carried velocity against the field at the shifted position, for the
+    Taylor-Green field (periodic box, 40^2, shifts of 0.09 dx -- the solver's clip --
+    in random directions).  The first-order carry drops (1/2) dr.H.dr, whose mean
+    over directions is (|dr|^2/4) lap u = -(|dr|^2 |k|^2/4) u: a bias along u that
+    adds energy (anti-diffusion).  Its measured projection on u must be that value
+    (within 10 %; measured 0.98-0.99 of it on the lattice and on 0.5 dx disorder),
+    and the second-order carry must remove it (below 5 %; measured < 1 %).  The
+    pointwise error is dominated by the gradient's own error, whose sign follows
+    dr, so it averages out and is not what is tested."""
+    pos, dx, h, nb = periodic_box(40, amplitude=amplitude, seed=3)
+
+    def tg(p):
+        x, y = p.T
+        return np.stack([-np.cos(2 * np.pi * x) * np.sin(2 * np.pi * y),
+                         np.sin(2 * np.pi * x) * np.cos(2 * np.pi * y)], 1)
+
+    rng = np.random.default_rng(7)
+    ang = rng.uniform(0, 2 * np.pi, len(pos))
+    dr = 0.09 * dx * np.stack([np.cos(ang), np.sin(ang)], 1)
+    fluid = np.ones(len(pos), dtype=bool)
+    exact = tg(pos + dr)
+    predicted = (0.09 * dx) ** 2 * 8 * np.pi**2 / 4  # |dr|^2 |k|^2 / 4, |k|^2 = 8 pi^2
+    bias = {}
+    for order in (1, 2):
+        u = shifting.carry_velocity(pos, tg(pos), dr, fluid, dx * dx, h, kernel="cubic",
+                                    neighbours=nb, order=order)
+        bias[order] = ((u - exact) * exact).sum(1).mean() / (exact**2).sum(1).mean()
+    assert 0.9 < bias[1] / predicted < 1.1
+    assert abs(bias[2]) < 0.05 * predicted
+    with pytest.raises(ValueError, match="order"):
+        shifting.carry_velocity(pos, tg(pos), dr, fluid, dx * dx, h, kernel="cubic",
+                                neighbours=nb, order=3)
+
+
 def test_shift_saturates_at_the_clip_when_its_diffusion_number_is_large():
     """The Fickian shift is explicit diffusion with number sigma = A |u| dt / h.
     At the CFL step with A = 20 (sigma = 5) a Taylor-Green run shifts many

@@ -101,6 +101,7 @@ class CavityCase:
     dt: float = 0.0
     shift_a: float = 20.0
     alpha_scaling: str = id_neutral("step")  # Eq. 13 alpha: "step", "time" or "advective"
+    shift_carry: int = id_neutral(1)  # order of the shifting's velocity carry (1 or 2)
     stop_at_steady: bool = False
     steady_tol: float = 1e-5
     checkpoint_every: int = 1000

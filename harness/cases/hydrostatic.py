@@ -35,6 +35,7 @@ class HydrostaticCase:
     dt: float = 0.0
     shift_a: float = 20.0
     alpha_scaling: str = id_neutral("step")  # Eq. 13 alpha: "step", "time" or "advective"
+    shift_carry: int = id_neutral(1)  # order of the shifting's velocity carry (1 or 2)
     nu: float = 0.01
     start: str = "rest"
 

@@ -29,6 +29,8 @@ def validate_common(case):
     require(case.h_factor > 0, "h_factor", case.h_factor, "must be > 0")
     require(case.dt >= 0, "dt", case.dt, "must be >= 0 (0: from the CFL and viscous limits)")
     require(case.shift_a >= 0, "shift_a", case.shift_a, "must be >= 0 (0: no shifting)")
+    require(case.shift_carry in (1, 2), "shift_carry", case.shift_carry,
+            "order of the shifting's velocity carry: 1 (Lind et al.) or 2 (with the Hessian)")
     require(case.alpha_scaling in ALPHA_SCALINGS, "alpha_scaling", case.alpha_scaling,
             "'step' (Eq. 13 as printed), 'time' (alpha scaled with dt below the limit "
             "step) or 'advective' (below the CFL step)")
@@ -38,7 +40,8 @@ def config_for(case, *, nu, u_ref, gravity=(0.0, 0.0), period=()):
     return SolverConfig(model=case.model, dx=1.0 / case.n, nu=nu, kernel=case.kernel,
                         h_factor=case.h_factor, dt=case.dt or None, u_ref=u_ref,
                         gravity=gravity, period=period, shifting=case.shift_a > 0,
-                        shift_a=case.shift_a or 1.0, alpha_scaling=case.alpha_scaling)
+                        shift_a=case.shift_a or 1.0, alpha_scaling=case.alpha_scaling,
+                        shift_carry=case.shift_carry)
 
 
 def run_solver(case, cfg, state, *, domain=None, t_end=None, stops=(), on_stop=None,

@@ -43,6 +43,7 @@ class TaylorGreenCase:
     dt: float = 0.0
     shift_a: float = 20.0
     alpha_scaling: str = id_neutral("step")  # Eq. 13 alpha: "step", "time" or "advective"
+    shift_carry: int = id_neutral(1)  # order of the shifting's velocity carry (1 or 2)
 
     def __post_init__(self):
         validate_common(self)

@@ -21,7 +21,9 @@ class SolverConfig:
     :meth:`alpha_effective`.  ``dt``: fixed time step, or None for
     min(cfl h / u_ref, visc h^2 / nu).  ``shifting``: Lind et al. (2012)
     Fickian shifting with coefficient ``shift_a`` (their A = 2), clipped to
-    ``shift_max`` dx per step.  ``pressure_gradient``: "corrected" (Eqs.
+    ``shift_max`` dx per step, the velocity carried by a Taylor correction of
+    order ``shift_carry`` (1: Lind et al.; 2: with the Hessian, see
+    :mod:`.shifting`).  ``pressure_gradient``: "corrected" (Eqs.
     18-19 on P_j - P_i, insensitive to the pressure level) or "symmetric"
     (Eq. 3).  ``ppe_amg``: the PPE's AMG preconditioner (pyamg Ruge-Stueben or
     smoothed aggregation, :data:`.ppe.AMG_METHODS`); ``amg_every``: steps between
@@ -45,6 +47,7 @@ class SolverConfig:
     shifting: bool = True
     shift_a: float = 2.0
     shift_max: float = 0.1
+    shift_carry: int = 1
     pressure_gradient: str = "corrected"
     ppe_rtol: float = 1e-8
     ppe_amg: str = "ruge_stuben"
@@ -68,6 +71,8 @@ class SolverConfig:
         if self.ppe_amg not in AMG_METHODS:
             raise ValueError(f"ppe_amg must be one of {', '.join(AMG_METHODS)}, "
                              f"got {self.ppe_amg!r}")
+        if self.shift_carry not in (1, 2):
+            raise ValueError(f"shift_carry must be 1 or 2, got {self.shift_carry!r}")
         if not 0.0 <= self.alpha <= 1.0:
             raise ValueError(f"alpha must lie in [0, 1], got {self.alpha}")
 

@@ -247,7 +247,8 @@ class Solver:
                 np.linalg.norm(dr[fluid], axis=1) >= clip * (1 - 1e-9))) / max(fluid.sum(), 1)
             u_ext_n = self._ghost(r_new, u_new, nb_n)
             u_new = shifting.carry_velocity(r_new, u_ext_n, dr, fluid, self.volume, h,
-                                            kernel=kernel, neighbours=nb_n)
+                                            kernel=kernel, neighbours=nb_n,
+                                            order=cfg.shift_carry)
             u_new[~fluid] = st.velocity[~fluid]
             r_new = self._wrap(r_new + dr)
             tm["shifting"] += time.perf_counter() - t0
