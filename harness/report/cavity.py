@@ -421,7 +421,10 @@ def _failed_text(failed) -> str:
 def _spread_section(df):
     """Min / median / max over the seeds of each ensemble, and the spread."""
     cylinder = bool(df["cylinder"].iloc[0])
-    metrics = [("u_min", "u_min")] + (OF_METRICS if cylinder else GHIA_METRICS + OF_METRICS)
+    # the headline numbers only: four columns per metric
+    metrics = [("u_min", "u_min")] + (
+        [OF_METRICS[0], OF_METRICS[1], OF_METRICS[3]] if cylinder
+        else [GHIA_METRICS[0], GHIA_METRICS[2], OF_METRICS[1], OF_METRICS[3]])
     block = spread_table(df, metrics)
     block["notes"].append(
         "Each ensemble: the same case started from fluid positions moved by a "

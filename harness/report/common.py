@@ -150,6 +150,8 @@ def spread_table(df, metrics):
     keys = ensemble_keys(df)
     rows = []
     for key, g in df.groupby(keys, dropna=False):
+        if g["seed"].nunique() < 2:
+            continue  # one case (the unperturbed lattice, say) has no spread
         row = {c: fmt_param(v) for c, v in zip(keys, key)}
         row["seeds"] = int(g["seed"].nunique())
         for metric, name in metrics:
@@ -165,9 +167,10 @@ def spread_table(df, metrics):
     table = pd.DataFrame(rows).set_index(keys)
     return {"type": "table", "title": "Spread over seeds (one row per ensemble)",
             "html": table_html(table),
-            "notes": ["spread = (max - min) / median over the ensemble's cases. Two models "
+            "notes": ["spread = (max - min) / |median| over the ensemble's cases. Two models "
                       "whose medians differ by less than their spreads are not ranked by "
-                      "this flow."]}
+                      "this flow. Cases without a second seed (the unperturbed start) are "
+                      "in the per-case results, not here."]}
 
 
 def fmt_param(v) -> str:
