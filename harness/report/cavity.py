@@ -118,6 +118,12 @@ def _ranking(g, metric, n):
     return list(finest.itertuples())
 
 
+#: how far Err(u_min) moves when the start moves by 1e-6 dx: (max - min) / median over
+#: four seeds, 13.7 % (VISC-01) and 15.3 % (VISC-04), cavity Re = 1000, dx = 0.025, t = 40
+#: (suite cavity_spread, 2026-12-14).  Two models closer than this are not ranked.
+ERR_SPREAD = 0.15
+
+
 def _verdict(g, cylinder, metrics, re=1000.0) -> list[dict]:
     blocks = []
     key, label = metrics[0]
@@ -156,9 +162,11 @@ def _verdict(g, cylinder, metrics, re=1000.0) -> list[dict]:
     close = ""
     if len(rank) > 1:
         first, second = getattr(rank[0], key), getattr(rank[1], key)
-        if second - first < 0.05 * second:
-            close = (f" {rank[0].model} and {rank[1].model} are within 5 % of each other "
-                     "here, so by this measure neither is clearly better.")
+        if second - first < ERR_SPREAD * second:
+            close = (f" {rank[0].model} and {rank[1].model} differ by less than "
+                     f"{ERR_SPREAD:.0%} here, the spread of Err over round-off-sized changes "
+                     "of the start (suite cavity_spread, measured at dx = 0.025 in the "
+                     "cavity only), so one run of each does not rank them.")
     if re != 1000:
         blocks.append({"type": "verdict", "text": f"Here the best model by Err(u_min) is "
                        f"{best}.{close} The paper studies Re = 1000 only."})
