@@ -110,8 +110,6 @@ def test_cavity_seed_ensembles_get_a_spread_section_and_one_figure_set(tmp_path)
     """A cavity ensemble over seeds (a tiny real run: 16^2, Re = 100, t = 0.3): the report
     tabulates each metric's spread over the seeds and draws the figures of one seed per
     ensemble, not a section per seed."""
-    import re
-
     import numpy as np
 
     text = """name = "cavity_spread_tiny"
@@ -142,8 +140,29 @@ seed = [1, 2]
     page = html.read_text()
     assert "Reproducibility: spread over seeds" in page
     spread = abs(u_min[1] - u_min[2]) / abs(np.median(list(u_min.values())))
-    cells = [float(c) for c in re.findall(r"<td[^>]*>\s*([-+0-9.e]+)\s*</td>", page)
-             if re.fullmatch(r"[-+]?[0-9.]+(e[-+]?[0-9]+)?", c) and c.count(".") <= 1]
-    assert any(np.isclose(c, spread, rtol=1e-2) for c in cells), spread
+    from harness.report.cavity import _spread_section
+
+    frame = _spread_section(records_frame(records))["blocks"][0]["frame"]
+    assert len(frame) == 1  # the unperturbed case has no second seed: no row
+    assert np.isclose(frame["u_min: spread"].iloc[0], spread, rtol=1e-12)
+    assert f"{spread:.2e}" in page
     # sections: the lattice and the perturbed ensemble (one seed drawn), not three
     assert len(list(html.parent.glob("fig_maps_*.png"))) == 2
+
+
+def test_a_seed_study_without_a_second_seed_per_ensemble_still_reports(tmp_path):
+    """The lattice at seed 1 and one perturbed case at seed 2: seed varies, but no
+    ensemble has two seeds, so there is no spread table -- and no crash."""
+    from harness.report.common import spread_table
+    from harness.report.flows import METRICS
+
+    base = {"kind": "taylor_green", "status": "ok", "re": 100.0, "t_end": 2.0, "n": 50,
+            "model": "VISC-03"}
+    records = [{**base, "case_id": "a", "amplitude": 0.0, "seed": 1,
+                "decay_rate_error": 0.01, "l1_velocity_error": 0.1},
+               {**base, "case_id": "b", "amplitude": 1e-6, "seed": 2,
+                "decay_rate_error": 0.012, "l1_velocity_error": 0.12}]
+    assert spread_table(records_frame(records), METRICS["taylor_green"]) is None
+    html = build_report({"name": "s", "kind": "taylor_green", "path": "x.toml",
+                         "description": "d", "provenance": {}}, records, [], tmp_path / "r")
+    assert "Spread over seeds" not in html.read_text()

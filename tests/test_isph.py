@@ -160,6 +160,40 @@ def test_second_order_carry_removes_the_anti_diffusion_of_the_first_order_one(am
                                 neighbours=nb, order=3)
 
 
+def test_second_order_carry_stays_first_order_next_to_walls():
+    """Channel (n = 20, walls at rest, Adami ghost velocities), u = (y (1 - y), 0),
+    shifts of 0.09 dx in random directions.  Next to the walls the Hessian would see
+    the ghosts' mirrored curvature (d2u/dy2 = +4.1 instead of -2 on the first row), so
+    the second-order term is left out within two neighbour hops of a wall: there the
+    carry equals the first-order one exactly; everywhere else the quadratic profile is
+    carried to round-off, while the first-order carry is off by (1/2) dr_y^2 * 2."""
+    pos, wall, dx = channel()
+    h = 1.3 * dx
+    nb = find_neighbours(pos, support_radius("cubic", h) + 0.2 * dx, period=(1.0, 0.0))
+    kc = kernel_constants(0, h, 2)
+    fluid = ~wall
+    vel = np.zeros_like(pos)
+    vel[fluid, 0] = pos[fluid, 1] * (1 - pos[fluid, 1])
+    u_ext = np.empty_like(vel)
+    walls.ghost_velocity(pos, vel, wall, kc, nb.indptr, nb.indices, nb.period, u_ext)
+    rng = np.random.default_rng(5)
+    ang = rng.uniform(0, 2 * np.pi, len(pos))
+    dr = np.where(fluid[:, None], 0.09 * dx * np.stack([np.cos(ang), np.sin(ang)], 1), 0.0)
+    y = pos[:, 1] + dr[:, 1]
+    exact = y * (1 - y)
+    first, second = (shifting.carry_velocity(pos, u_ext, dr, fluid, dx * dx, h,
+                                             kernel="cubic", neighbours=nb, order=o)[:, 0]
+                     for o in (1, 2))
+    near = shifting.near_walls(fluid, nb)
+    inner = fluid & ~near
+    # the near-wall set is the first rows: within the two hops' reach of the walls
+    assert near.any() and inner.any()
+    assert np.abs(pos[near, 1] - 0.5).min() > 0.5 - 2 * (2.6 + 0.2) * dx
+    assert np.array_equal(second[near], first[near])
+    assert np.abs(second[inner] - exact[inner]).max() < 1e-12
+    assert np.abs(first[inner] - exact[inner]).max() > 0.5 * (0.09 * dx) ** 2 * 0.5
+
+
 def test_shift_saturates_at_the_clip_when_its_diffusion_number_is_large():
     """The Fickian shift is explicit diffusion with number sigma = A |u| dt / h.
     At the CFL step with A = 20 (sigma = 5) a Taylor-Green run shifts many
@@ -227,17 +261,11 @@ def test_printed_alpha_at_the_viscous_step_drives_normal_flow_in_couette():
     the viscous step (1/62 of the CFL step) turns that into normal velocities
     several times those with the relaxation time of the CFL step.  Measured to
     t = 0.1: max |v| 1.5e-2 against 3.8e-3 (alpha = 0: 3.7e-3)."""
-    from harness.cases.channel import CouetteCase, channel_layout
-    from harness.cases.isph_common import config_for, initial_state
-
-    pos, wall = channel_layout(40)
+    from harness.cases.channel import CouetteCase
 
     def vy_max(scaling):
-        case = CouetteCase(model="VISC-03", n=40, alpha_scaling=scaling)
-        vel = np.zeros_like(pos)
-        vel[wall & (pos[:, 1] > 1), 0] = 1.0
-        cfg = config_for(case, nu=1.0, u_ref=1.0, period=(1.0, 0.0))
-        s = Solver(cfg, initial_state(pos.copy(), vel, wall.copy()), series_every=100)
+        cfg, state, domain = CouetteCase(model="VISC-03", n=40, alpha_scaling=scaling).setup()
+        s = Solver(cfg, state, domain=domain, series_every=100)
         s.run(0.1)
         return float(np.abs(s.state.velocity[s.fluid, 1]).max())
 

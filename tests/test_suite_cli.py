@@ -206,7 +206,8 @@ def test_id_neutral_field_keeps_committed_ids_and_counts_when_set():
     store = root / "reports" / "records"
     case = CavityCase(model="VISC-01", n=40, re=1000.0, t_end=40.0)
     assert (store / "cavity" / f"{case_id(case)}.json").exists()
-    for later in (dict(alpha_scaling="time"), dict(amplitude=1e-6), dict(amplitude=1e-6, seed=2)):
+    for later in (dict(alpha_scaling="time"), dict(shift_carry=2), dict(amplitude=1e-6),
+                  dict(amplitude=1e-6, seed=2)):
         assert case_id(CavityCase(model="VISC-01", n=40, re=1000.0, t_end=40.0,
                                   **later)) != case_id(case), later
     suite = load_suite(root / "suites" / "cavity.toml")

@@ -116,8 +116,12 @@ class CavityCase:
         require(self.steady_tol > 0, "steady_tol", self.steady_tol, "must be > 0")
         require(self.checkpoint_every >= 0, "checkpoint_every", self.checkpoint_every,
                 "must be >= 0 (0: no checkpoints)")
-        # half a spacing keeps every fluid particle inside the walls' first row
+        # a particle moves by at most amplitude dx / 2 per axis: 0.5 keeps every fluid
+        # particle of the square at least dx / 4 from the wall line (the cylinder's
+        # nearest lattice points can sit closer to its surface than that)
         require(0 <= self.amplitude <= 0.5, "amplitude", self.amplitude, "must lie in [0, 0.5]")
+        require(self.amplitude > 0 or self.seed == 1, "seed", self.seed,
+                "has no effect without a perturbation (amplitude = 0)")
 
     def label(self) -> str:
         geo = "cylinder" if self.cylinder else "cavity"

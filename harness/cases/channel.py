@@ -70,13 +70,18 @@ class _ChannelCase:
     def label(self) -> str:
         return f"{self.kind}-{self.model}-n{self.n}"
 
-    def run(self) -> dict:
+    def setup(self):
+        """(solver config, initial state, domain) of this case."""
         pos, wall = channel_layout(self.n)
         vel = np.zeros_like(pos)
         top = wall & (pos[:, 1] > 1)
         vel[top, 0] = self.top_velocity
         cfg = config_for(self, nu=1.0, u_ref=1.0, gravity=(self.force, 0.0),
                          period=(1.0, 0.0))
+        return cfg, initial_state(pos, vel, wall), (np.array([0.0, 0.0]), np.array([1.0, 1.0]))
+
+    def run(self) -> dict:
+        cfg, state, domain = self.setup()
         out = {}
 
         def sample(solver, t):
@@ -94,9 +99,8 @@ class _ChannelCase:
             out[f"profile_y_{tag}"] = y[order][:: max(1, len(y) // 200)].tolist()
             out[f"profile_u_{tag}"] = u[order][:: max(1, len(y) // 200)].tolist()
 
-        solver, wall_s = run_solver(self, cfg, initial_state(pos, vel, wall),
-                                    domain=(np.array([0.0, 0.0]), np.array([1.0, 1.0])),
-                                    stops=TIMES, on_stop=sample, series_every=10)
+        solver, wall_s = run_solver(self, cfg, state, domain=domain, stops=TIMES,
+                                    on_stop=sample, series_every=10)
         steady = "t1"
         out["err_rel_l2_steady"] = out[f"err_rel_l2_{steady}"]
         out["u_centre_error_steady"] = abs(out[f"u_centre_{steady}"]

@@ -9,6 +9,7 @@ import numpy as np
 
 from ..isph import FlowState, Solver, SolverConfig
 from ..isph.config import ALPHA_SCALINGS
+from ..isph.shifting import CARRY_ORDERS
 from .base import case_id, require
 
 def checkpoint_dir() -> Path:
@@ -29,7 +30,7 @@ def validate_common(case):
     require(case.h_factor > 0, "h_factor", case.h_factor, "must be > 0")
     require(case.dt >= 0, "dt", case.dt, "must be >= 0 (0: from the CFL and viscous limits)")
     require(case.shift_a >= 0, "shift_a", case.shift_a, "must be >= 0 (0: no shifting)")
-    require(case.shift_carry in (1, 2), "shift_carry", case.shift_carry,
+    require(case.shift_carry in CARRY_ORDERS, "shift_carry", case.shift_carry,
             "order of the shifting's velocity carry: 1 (Lind et al.) or 2 (with the Hessian)")
     require(case.alpha_scaling in ALPHA_SCALINGS, "alpha_scaling", case.alpha_scaling,
             "'step' (Eq. 13 as printed), 'time' (alpha scaled with dt below the limit "

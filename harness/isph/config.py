@@ -5,6 +5,7 @@ from dataclasses import dataclass, field
 
 from ..operators import ALL_MODELS, ETA_FACTOR
 from .ppe import AMG_METHODS
+from .shifting import CARRY_ORDERS
 
 #: how Eq. 13's alpha depends on dt (SolverConfig.alpha_effective)
 ALPHA_SCALINGS = ("step", "time", "advective")
@@ -71,8 +72,9 @@ class SolverConfig:
         if self.ppe_amg not in AMG_METHODS:
             raise ValueError(f"ppe_amg must be one of {', '.join(AMG_METHODS)}, "
                              f"got {self.ppe_amg!r}")
-        if self.shift_carry not in (1, 2):
-            raise ValueError(f"shift_carry must be 1 or 2, got {self.shift_carry!r}")
+        if self.shift_carry not in CARRY_ORDERS:
+            raise ValueError(f"shift_carry must be one of {CARRY_ORDERS}, "
+                             f"got {self.shift_carry!r}")
         if not 0.0 <= self.alpha <= 1.0:
             raise ValueError(f"alpha must lie in [0, 1], got {self.alpha}")
 
@@ -146,8 +148,9 @@ class SolverConfig:
         rows: rho*/rho_0 swings by 1-1.6 % at incompressible spacing) into
         normal velocities of 4e-2 U with shifting (4e-3 without).  Couette,
         VISC-03, n = 40, steady relative L2 error: "step" 2.9e-3, "advective"
-        4.6e-4, alpha = 0 5.0e-4, no shifting 4.8e-4.  Where the CFL limit sets
-        the step (cavity, Taylor-Green at 50^2, the tank) all three agree.
+        4.6e-4, alpha = 0 5.0e-4, no shifting 4.8e-4.  At the default step where
+        the CFL limit sets it (cavity, Taylor-Green at 50^2, the tank) all three
+        agree; at a fixed smaller dt "step" differs from the other two.
         """
         if self.alpha_scaling == "step":
             return self.alpha

@@ -41,21 +41,45 @@ def shift_vectors(pos, velocity, fluid, volume, h, dt, a_coeff, max_shift, *, ke
     return dr
 
 
+#: orders of the velocity carry :func:`carry_velocity` implements
+CARRY_ORDERS = (1, 2)
+
+
+def near_walls(fluid, neighbours, levels=2):
+    """Fluid particles within ``levels`` neighbour hops of a wall particle.
+
+    The second-order carry leaves them at first order: a wall particle's
+    velocity is Adami's ghost 2 u_w - u~, which mirrors the profile across
+    the wall and so flips the sign of its curvature.  The gradient at a fluid
+    particle next to a wall sees that mirror, and the Hessian one hop further
+    sees it through that gradient (channel, u = y (1 - y), n = 20: d2u/dy2 =
+    +4.1 and -0.9 on the first two fluid rows instead of -2; -1.94 on the third).
+    """
+    n = len(fluid)
+    rows = np.repeat(np.arange(n), np.diff(neighbours.indptr))
+    mark = ~fluid
+    for _ in range(levels):
+        mark = mark | (np.bincount(rows, weights=mark[neighbours.indices], minlength=n) > 0)
+    return mark & fluid
+
+
 def carry_velocity(pos, velocity_ext, dr, fluid, volume, h, *, kernel, neighbours,
                    order=1):
-    """u_i + (delta r_i . grad) u_i for fluid particles, plus
-    (1/2) delta r_i . H_i . delta r_i with ``order=2``."""
-    if order not in (1, 2):
-        raise ValueError(f"carry order must be 1 or 2, got {order!r}")
-    # the Hessian needs the gradient at the fluid's neighbours too (walls included)
+    """u_i + (delta r_i . grad) u_i for fluid particles; with ``order=2`` also
+    (1/2) delta r_i . H_i . delta r_i, except next to walls (:func:`near_walls`)."""
+    if order not in CARRY_ORDERS:
+        raise ValueError(f"carry order must be one of {CARRY_ORDERS}, got {order!r}")
     grad_u = operators.gradient(pos, velocity_ext, volume, h, corrected=True, kernel=kernel,
-                                neighbours=neighbours, targets=None if order == 2 else fluid)
+                                neighbours=neighbours, targets=fluid)
     out = velocity_ext.copy()
     out[fluid] += np.einsum("ncd,nd->nc", grad_u[fluid], dr[fluid])
     if order == 2:
+        # every neighbour of these is fluid with only fluid neighbours, so the
+        # gradients the Hessian differences are all wall-free
+        inner = fluid & ~near_walls(fluid, neighbours)
         n, k, d = grad_u.shape
         hess = operators.gradient(pos, grad_u.reshape(n, k * d), volume, h, corrected=True,
                                   kernel=kernel, neighbours=neighbours,
-                                  targets=fluid).reshape(n, k, d, d)
-        out[fluid] += 0.5 * np.einsum("ncab,na,nb->nc", hess[fluid], dr[fluid], dr[fluid])
+                                  targets=inner).reshape(n, k, d, d)
+        out[inner] += 0.5 * np.einsum("ncab,na,nb->nc", hess[inner], dr[inner], dr[inner])
     return out

@@ -120,8 +120,9 @@ def _ranking(g, metric, n):
 
 #: how far Err(u_min) moves when the start moves by 1e-6 dx: (max - min) / median over
 #: four seeds, 13.7 % (VISC-01) and 15.3 % (VISC-04), cavity Re = 1000, dx = 0.025, t = 40
-#: (suite cavity_spread, 2026-12-14).  Two models closer than this are not ranked.
-ERR_SPREAD = 0.15
+#: (suite cavity_spread, 2026-12-14): the larger of the two.  Two models whose Err
+#: differ by less than this are not ranked.
+ERR_SPREAD = 0.153
 
 
 def _verdict(g, cylinder, metrics, re=1000.0) -> list[dict]:
@@ -427,13 +428,15 @@ def _failed_text(failed) -> str:
 
 
 def _spread_section(df):
-    """Min / median / max over the seeds of each ensemble, and the spread."""
-    cylinder = bool(df["cylinder"].iloc[0])
-    # the headline numbers only: four columns per metric
-    metrics = [("u_min", "u_min")] + (
-        [OF_METRICS[0], OF_METRICS[1], OF_METRICS[3]] if cylinder
-        else [GHIA_METRICS[0], GHIA_METRICS[2], OF_METRICS[1], OF_METRICS[3]])
+    """Min / median / max over the seeds of each ensemble, and the spread (None
+    when no ensemble has two seeds)."""
+    # the headline numbers only, four columns per metric; a flow without Ghia (the
+    # cylinder) has no Ghia columns, and spread_table skips what a group lacks
+    metrics = [("u_min", "u_min"), GHIA_METRICS[0], OF_METRICS[0], GHIA_METRICS[2],
+               OF_METRICS[1], OF_METRICS[3]]
     block = spread_table(df, metrics)
+    if block is None:
+        return None
     block["notes"].append(
         "Each ensemble: the same case started from fluid positions moved by a "
         "round-off-sized amplitude (times dx) with different Halton seeds. A "
@@ -512,8 +515,10 @@ def build(suite: dict, records: list[dict], gates: list[dict], out_dir):
         if "seed" in variants:
             # an ensemble over seeds: its spread is the result; the figures show one
             # seed of each ensemble (the smallest), not a section per seed
-            sections.append(_spread_section(df))
-            keys = [k for k in ensemble_keys(df) if k in df]
+            spread = _spread_section(df)
+            if spread:
+                sections.append(spread)
+            keys = ensemble_keys(df)
             df = df[df["seed"] == df.groupby(keys, dropna=False)["seed"].transform("min")]
             variants.remove("seed")
         for key, g in df.groupby(["cylinder", "re"] + variants, dropna=False):

@@ -145,8 +145,8 @@ def ensemble_keys(df):
 
 def spread_table(df, metrics):
     """Each metric's minimum, median and maximum over the seeds of one ensemble, and
-    the spread (max - min) / median: how far a round-off-sized change of the start
-    moves the result."""
+    the spread (max - min) / |median|: how far a round-off-sized change of the start
+    moves the result.  None when no ensemble has two seeds."""
     keys = ensemble_keys(df)
     rows = []
     for key, g in df.groupby(keys, dropna=False):
@@ -164,9 +164,11 @@ def spread_table(df, metrics):
             row[f"{name}: max"] = float(v.max())
             row[f"{name}: spread"] = (float(v.max() - v.min()) / abs(med)) if med else np.nan
         rows.append(row)
+    if not rows:
+        return None  # no ensemble with two seeds yet
     table = pd.DataFrame(rows).set_index(keys)
     return {"type": "table", "title": "Spread over seeds (one row per ensemble)",
-            "html": table_html(table),
+            "html": table_html(table), "frame": table,
             "notes": ["spread = (max - min) / |median| over the ensemble's cases. Two models "
                       "whose medians differ by less than their spreads are not ranked by "
                       "this flow. Cases without a second seed (the unperturbed start) are "

@@ -69,7 +69,8 @@ def _tables(df, kind):
     group_cols = varied_params(df)
     if ensemble_keys(df):
         # an ensemble study: a section per seed would hide the point, the spread
-        return [spread_table(df, METRICS[kind])] + _study_table(df, kind, group_cols)
+        spread = spread_table(df, METRICS[kind])
+        return ([spread] if spread else []) + _study_table(df, kind, group_cols)
     if group_cols and df["model"].nunique() == 1:
         return _study_table(df, kind, group_cols)
     groups = df.groupby(group_cols) if group_cols else [((), df)]
