@@ -13,10 +13,14 @@ Why the second-order term matters: the first-order carry drops
 (1/2) dr . H . dr, which for shifts of random direction averages to
 (|dr|^2 / 4) lap u in 2D, so every shift takes that much out of the carried
 velocity: anti-diffusion with a viscosity |dr|^2 / (4 dt) per step.  In
-Taylor-Green at 100^2 (VISC-03, lattice start, 57 % of the shifts at the
-clip) the mean of |dr|^2 / (4 dt) is 0.64 % of nu, and the measured decay
-rate moves from 0.41 % too slow (first order) to 0.47 % too fast (second
-order), with the L1 velocity error at t = 2 from 1.19 % to 0.57 %.
+Taylor-Green at 100^2 at the viscous-limit step (lattice start, 57 % of the
+shifts at the clip) the mean of |dr|^2 / (4 dt) is 0.64 % of nu.  Measured
+(suite taylor_green_carry): the decay-rate error changes sign rather than
+size (VISC-03 -0.41 % -> +0.47 %, VISC-01 -0.41 % -> +0.41 %), while the L1
+velocity error at t = 2 halves (1.19 % -> 0.57 %, 1.35 % -> 0.75 %).  At
+dt = 0.0005 (shifts below the clip, |dr|^2 / dt small) the order makes no
+difference.  Next to walls the second-order term is left out
+(:func:`near_walls`).
 """
 from __future__ import annotations
 
