@@ -159,3 +159,20 @@ def test_richardson_extrapolation_of_the_reference_meshes():
     assert _richardson([-0.30, -0.31, -0.305]) is None     # overshoot: not monotone
     assert _richardson([-0.30, -0.31, -0.325]) is None     # differences growing
     assert _richardson([-0.30, -0.31]) is None
+
+
+def test_cavity_verdict_does_not_rank_models_closer_than_the_measured_spread():
+    """Err at the finest n of 0.0150, 0.0153, 0.0175, 0.0323: the first three lie within
+    the 15.3 % Err spread of cavity_spread, so the verdict names them as unranked;
+    VISC-02, twice as far, is not among them."""
+    import pandas as pd
+
+    from harness.report.cavity import ERR_SPREAD, GHIA_METRICS, _verdict
+
+    errs = {"VISC-01": 0.0150, "VISC-02": 0.0323, "VISC-03": 0.0153, "VISC-04": 0.0175}
+    g = pd.DataFrame([{"model": m, "n": n, "err_u_min": e * (2 if n == 50 else 1),
+                       "ghia_u_rms": e} for m, e in errs.items() for n in (50, 100)])
+    text = " ".join(b["text"] for b in _verdict(g, False, GHIA_METRICS, 1000.0))
+    assert "best model by Err(u_min) is VISC-01" in text
+    assert "VISC-01, VISC-03 and VISC-04 lie within 15%" in text
+    assert (0.0175 - 0.0150) / 0.0175 < ERR_SPREAD < (0.0323 - 0.0150) / 0.0323

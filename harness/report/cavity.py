@@ -161,13 +161,14 @@ def _verdict(g, cylinder, metrics, re=1000.0) -> list[dict]:
              f"dx = {1 / n_max:g}, so this verdict is at a coarser resolution than the "
              "paper's.")
     close = ""
-    if len(rank) > 1:
-        first, second = getattr(rank[0], key), getattr(rank[1], key)
-        if second - first < ERR_SPREAD * second:
-            close = (f" {rank[0].model} and {rank[1].model} differ by less than "
-                     f"{ERR_SPREAD:.0%} here, the spread of Err over round-off-sized changes "
-                     "of the start (suite cavity_spread, measured at dx = 0.025 in the "
-                     "cavity only), so one run of each does not rank them.")
+    first = getattr(rank[0], key)
+    tied = [r.model for r in rank if getattr(r, key) - first < ERR_SPREAD * getattr(r, key)]
+    if len(tied) > 1:
+        names = ", ".join(tied[:-1]) + " and " + tied[-1]
+        close = (f" The Err of {names} lie within {ERR_SPREAD:.0%} of the smallest here, "
+                 "less than the spread of Err over round-off-sized changes of the start "
+                 "(suite cavity_spread, measured at dx = 0.025 in the cavity only), so one "
+                 "run of each does not rank them.")
     if re != 1000:
         blocks.append({"type": "verdict", "text": f"Here the best model by Err(u_min) is "
                        f"{best}.{close} The paper studies Re = 1000 only."})
