@@ -31,8 +31,7 @@ from ..openfoam.metrics import extremum, finest_reference, openfoam_deviation
 from ..openfoam.spec import CYLINDER_CENTRE, CYLINDER_RADIUS
 from ..reference import GHIA_RE, ghia_profile
 from .base import id_neutral, require
-from .isph_common import config_for, initial_state, run_solver, solver_metrics, thin, \
-    validate_common
+from .isph_common import ISPHCase, config_for, initial_state, run_solver, solver_metrics, thin
 
 LAYERS = 4
 CYLINDER = (*CYLINDER_CENTRE, CYLINDER_RADIUS)
@@ -88,20 +87,12 @@ def reflect_into(cylinder):
 
 
 @dataclass(frozen=True)
-class CavityCase:
+class CavityCase(ISPHCase):
     kind: ClassVar[str] = "cavity"
 
-    model: str
-    n: int                    # particles per side (dx = 1/n)
-    re: float = 1000.0
     t_end: float = 40.0
+    re: float = 1000.0
     cylinder: bool = False
-    kernel: str = "cubic"
-    h_factor: float = 1.3
-    dt: float = 0.0
-    shift_a: float = 20.0
-    alpha_scaling: str = id_neutral("step")  # Eq. 13 alpha: "step", "time" or "advective"
-    shift_carry: int = id_neutral(1)  # order of the shifting's velocity carry (1 or 2)
     stop_at_steady: bool = False
     steady_tol: float = 1e-5
     checkpoint_every: int = 1000
@@ -111,7 +102,7 @@ class CavityCase:
     seed: int = id_neutral(1)
 
     def __post_init__(self):
-        validate_common(self)
+        super().__post_init__()
         require(self.re > 0, "re", self.re, "must be > 0")
         require(self.steady_tol > 0, "steady_tol", self.steady_tol, "must be > 0")
         require(self.checkpoint_every >= 0, "checkpoint_every", self.checkpoint_every,

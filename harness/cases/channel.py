@@ -20,8 +20,8 @@ from typing import ClassVar
 import numpy as np
 
 from .. import particles
-from .base import id_neutral, require
-from .isph_common import config_for, initial_state, run_solver, solver_metrics, validate_common
+from .base import require
+from .isph_common import ISPHCase, config_for, initial_state, run_solver, solver_metrics
 
 LAYERS = 4
 TIMES = (0.1, 0.2, 1.0)
@@ -51,19 +51,9 @@ def channel_layout(n):
 
 
 @dataclass(frozen=True)
-class _ChannelCase:
-    model: str
-    n: int
-    t_end: float = 1.0
-    kernel: str = "cubic"
-    h_factor: float = 1.3
-    dt: float = 0.0
-    shift_a: float = 20.0
-    alpha_scaling: str = id_neutral("step")  # Eq. 13 alpha: "step", "time" or "advective"
-    shift_carry: int = id_neutral(1)  # order of the shifting's velocity carry (1 or 2)
-
+class _ChannelCase(ISPHCase):
     def __post_init__(self):
-        validate_common(self)
+        super().__post_init__()
         require(self.t_end >= max(TIMES), "t_end", self.t_end,
                 f"must reach the last sampling time {max(TIMES)}")
 

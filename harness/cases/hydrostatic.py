@@ -17,30 +17,21 @@ from typing import ClassVar
 import numpy as np
 
 from .. import particles
-from .base import id_neutral, require
-from .isph_common import config_for, initial_state, run_solver, solver_metrics, validate_common
+from .base import require
+from .isph_common import ISPHCase, config_for, initial_state, run_solver, solver_metrics
 
 LAYERS = 4
 
 
 @dataclass(frozen=True)
-class HydrostaticCase:
+class HydrostaticCase(ISPHCase):
     kind: ClassVar[str] = "hydrostatic"
 
-    model: str
-    n: int
-    t_end: float = 1.0
-    kernel: str = "cubic"
-    h_factor: float = 1.3
-    dt: float = 0.0
-    shift_a: float = 20.0
-    alpha_scaling: str = id_neutral("step")  # Eq. 13 alpha: "step", "time" or "advective"
-    shift_carry: int = id_neutral(1)  # order of the shifting's velocity carry (1 or 2)
     nu: float = 0.01
     start: str = "rest"
 
     def __post_init__(self):
-        validate_common(self)
+        super().__post_init__()
         require(self.start in ("rest", "impulsive"), "start", self.start,
                 "'rest' (hydrostatic pressure at t = 0) or 'impulsive' (p = 0 at t = 0)")
 

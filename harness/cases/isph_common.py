@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import os
+from dataclasses import dataclass
 from pathlib import Path
 
 import numba
@@ -10,12 +11,31 @@ import numpy as np
 from ..isph import FlowState, Solver, SolverConfig
 from ..isph.config import ALPHA_SCALINGS
 from ..isph.shifting import CARRY_ORDERS
-from .base import case_id, require
+from .base import case_id, id_neutral, require
 
 def checkpoint_dir() -> Path:
     """Where long runs keep their checkpoints: the runner points this at the
     store's ``<suite>/.checkpoints`` (HARNESS_CHECKPOINT_DIR)."""
     return Path(os.environ.get("HARNESS_CHECKPOINT_DIR", "results/.checkpoints"))
+
+
+@dataclass(frozen=True)
+class ISPHCase:
+    """The solver fields every ISPH case kind takes (subclasses add their own
+    and may change a default, e.g. ``t_end``)."""
+
+    model: str
+    n: int                    # particles per unit length (dx = 1/n)
+    t_end: float = 1.0
+    kernel: str = "cubic"
+    h_factor: float = 1.3
+    dt: float = 0.0           # 0: from the CFL and viscous limits
+    shift_a: float = 20.0     # 0: no shifting
+    alpha_scaling: str = id_neutral("step")  # Eq. 13 alpha: "step", "time" or "advective"
+    shift_carry: int = id_neutral(1)  # order of the shifting's velocity carry (1 or 2)
+
+    def __post_init__(self):
+        validate_common(self)
 
 
 def validate_common(case):

@@ -15,9 +15,8 @@ from typing import ClassVar
 import numpy as np
 
 from .. import particles
-from .base import id_neutral, require
-from .isph_common import (config_for, initial_state, run_solver, solver_metrics, thin,
-                          validate_common)
+from .base import require
+from .isph_common import ISPHCase, config_for, initial_state, run_solver, solver_metrics, thin
 
 
 def exact_velocity(pos, t, re, u0=1.0):
@@ -29,24 +28,16 @@ def exact_velocity(pos, t, re, u0=1.0):
 
 
 @dataclass(frozen=True)
-class TaylorGreenCase:
+class TaylorGreenCase(ISPHCase):
     kind: ClassVar[str] = "taylor_green"
 
-    model: str
-    n: int
-    re: float = 100.0
     t_end: float = 2.0
+    re: float = 100.0
     amplitude: float = 0.0     # initial disorder, in dx
     seed: int = 1
-    kernel: str = "cubic"
-    h_factor: float = 1.3
-    dt: float = 0.0
-    shift_a: float = 20.0
-    alpha_scaling: str = id_neutral("step")  # Eq. 13 alpha: "step", "time" or "advective"
-    shift_carry: int = id_neutral(1)  # order of the shifting's velocity carry (1 or 2)
 
     def __post_init__(self):
-        validate_common(self)
+        super().__post_init__()
         require(self.re > 0, "re", self.re, "must be > 0")
         require(0 <= self.amplitude <= 1, "amplitude", self.amplitude, "must lie in [0, 1]")
 
