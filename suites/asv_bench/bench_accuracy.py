@@ -44,3 +44,24 @@ class TrackConvergenceOrder:
     def track_order_k(self, model, layout):
         errs = [_err(model, n, layout) for n in ORDER_SIZES]
         return fit_order([n * n for n in ORDER_SIZES], errs)
+
+
+class TrackCavityError:
+    """|u_min - u_min,Ghia| of the quick cavity (Re = 100, dx = 0.05, t = 10):
+    the solver's accuracy in a real viscous flow, tracked across commits.
+
+    Deterministic (lattice start, fixed step count), so a change is a change of
+    the numerics; dx = 0.025, where cavity_quick's gates sit, takes about 30 s
+    per model, this a few seconds.
+    """
+
+    params = (["VISC-01", "VISC-03", "VISC-04"],)
+    param_names = ["model"]
+    unit = "|u_min - u_min,Ghia|, Re = 100"
+    timeout = 300
+
+    def track_err_u_min(self, model):
+        from harness.cases.cavity import CavityCase
+
+        return CavityCase(model=model, n=20, re=100.0, t_end=10.0,
+                          checkpoint_every=0).run()["err_u_min"]
