@@ -106,40 +106,73 @@ def _best(g, metric):
             + " < ".join(parts) + ".")
 
 
+#: line styles of the variant combinations (colour and marker are the model's)
+LINE_STYLES = ["-", "--", ":", "-.", (0, (5, 1)), (0, (3, 1, 1, 1)), (0, (1, 3)),
+               (0, (6, 2, 1, 2, 1, 2))]
+
+
+def _variant_lines(df, variant):
+    """The sorted combinations of the ``variant`` columns' values and a function
+    giving each combination's line style."""
+    combos = sorted({tuple(map(repr, k)) for k in df[variant].itertuples(index=False)}) \
+        if variant else [()]
+
+    def style(rest):
+        return LINE_STYLES[combos.index(tuple(map(repr, rest))) % len(LINE_STYLES)] \
+            if rest else "-"
+    return combos, style
+
+
+def _legend(ax, df, variant, style):
+    """One legend entry per model (colour, marker) and one per combination of
+    the variant values (line style), instead of one per line."""
+    from matplotlib.lines import Line2D
+
+    handles = []
+    for model in sorted(df["model"].unique()):
+        st = model_style(model)
+        handles.append(Line2D([], [], color=st["color"], marker=st["marker"], ls="-",
+                              label=model))
+    if variant:
+        for rest in sorted({tuple(k) for k in df[variant].itertuples(index=False)},
+                           key=lambda k: tuple(map(repr, k))):
+            handles.append(Line2D([], [], color="0.3", ls=style(rest), label=", ".join(
+                f"{c} = {fmt_param(v)}" for c, v in zip(variant, rest))))
+    ax.legend(handles=handles, loc="center left", bbox_to_anchor=(1.02, 0.5),
+              frameon=False, fontsize=8, handlelength=3)
+
+
 def _error_vs_n(df, kind, out_dir):
     metrics = METRICS[kind]
     fig, axes = plt.subplots(1, len(metrics), figsize=(4.2 * len(metrics) + 1.5, 3.8),
                              squeeze=False, layout="constrained")
     variant = [c for c in varied_params(df) if c != "seed"]
     ensembles = ensemble_keys(df) is not None
-    # one line style per combination of the varied parameters, the same for every model
-    combos = sorted({tuple(map(repr, k)) for k in df[variant].itertuples(index=False)}) \
-        if variant else [()]
-    styles = ["-", "--", ":", "-."]
+    _, style = _variant_lines(df, variant)
     for ax, (metric, name) in zip(axes[0], metrics):
         for (model, *rest), g in df.groupby(["model"] + variant):
             st = model_style(model)
-            ls = styles[combos.index(tuple(map(repr, rest))) % len(styles)] if rest else "-"
-            lab = model + ("" if not rest else " (" + ", ".join(
-                f"{c} = {fmt_param(v)}" for c, v in zip(variant, rest)) + ")")
             by_n = g.groupby("n")[metric]
             med = by_n.median().clip(lower=1e-16)
-            ax.loglog(med.index, med.to_numpy(), ls, marker=st["marker"], color=st["color"],
-                      label=lab)
+            ax.loglog(med.index, med.to_numpy(), ls=style(rest), marker=st["marker"],
+                      color=st["color"])
             if ensembles:
                 lo, hi = by_n.min().clip(lower=1e-16), by_n.max().clip(lower=1e-16)
                 ax.vlines(med.index, lo.to_numpy(), hi.to_numpy(), color=st["color"],
                           alpha=0.6)
+        ax.set_xticks(sorted(df["n"].unique()))
+        ax.xaxis.set_major_formatter(matplotlib.ticker.ScalarFormatter())
+        ax.xaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
         ax.set_xlabel("n (particles per unit length)")
         ax.set_title(name, fontsize=9)
         ax.grid(True, which="both", alpha=0.3)
-    axes[0][-1].legend(loc="center left", bbox_to_anchor=(1.02, 0.5), frameon=False)
+    _legend(axes[0][-1], df, variant, style)
     fig.suptitle(f"{TITLES[kind]}: errors against resolution")
     return [figure_block(fig, out_dir, "fig_errors", "Errors against resolution",
                          "Each error measure against the number of particles per unit "
-                         "length, log-log, one line per model (line style: the values of the "
-                         "varied parameters, as in the legend; with seeds varied, the line is the median "
-                         "over the seeds and the bar their range).")]
+                         "length, log-log; colour and marker: the model, line style: the "
+                         "values of the varied parameters (legend). With seeds varied, the "
+                         "line is the median over the seeds and the bar their range.")]
 
 
 def _error_vs_dt(df, kind, out_dir):
@@ -149,28 +182,30 @@ def _error_vs_dt(df, kind, out_dir):
     if "dt" not in variant or "dt_used" not in df:
         return []
     metrics = METRICS[kind]
-    others = ["model", "n"] + [c for c in variant if c != "dt"]
+    others = (["n"] if df["n"].nunique() > 1 else []) + \
+        [c for c in variant if c not in ("dt", "model", "n")]
+    _, style = _variant_lines(df, others)
     fig, axes = plt.subplots(1, len(metrics), figsize=(4.2 * len(metrics) + 1.5, 3.8),
                              squeeze=False, layout="constrained")
     for ax, (metric, name) in zip(axes[0], metrics):
-        for key, g in df.groupby(others, dropna=False):
+        for (model, *rest), g in df.groupby(["model"] + others, dropna=False):
             g = g.sort_values("dt_used")
             if g[metric].notna().sum() < 2:
                 continue
-            lab = ", ".join(str(v) if c == "model" else f"{c} = {fmt_param(v)}"
-                            for c, v in zip(others, key))
-            ax.loglog(g["dt_used"], g[metric].clip(lower=1e-16), "o-", label=lab)
+            st = model_style(model)
+            ax.loglog(g["dt_used"], g[metric].clip(lower=1e-16), ls=style(rest),
+                      marker=st["marker"], color=st["color"])
         ax.xaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
         ax.set_xlabel("time step used")
         ax.set_title(name, fontsize=9)
         ax.grid(True, which="both", alpha=0.3)
-    if axes[0][-1].get_legend_handles_labels()[0]:
-        axes[0][-1].legend(loc="center left", bbox_to_anchor=(1.02, 0.5), frameon=False)
+    _legend(axes[0][-1], df, others, style)
     fig.suptitle(f"{TITLES[kind]}: errors against the time step")
     return [figure_block(fig, out_dir, "fig_errors_dt", "Errors against the time step",
                          "Each error measure against the step used (a case with dt = 0 "
-                         "at its CFL/viscous step), log-log. A converged scheme flattens "
-                         "out as dt falls.")]
+                         "at its CFL/viscous step), log-log; colour and marker: the model, "
+                         "line style: the other varied parameters (legend). A converged "
+                         "scheme flattens out as dt falls.")]
 
 
 def _curves(df, kind, out_dir):
