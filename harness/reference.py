@@ -57,6 +57,10 @@ _CELL_NOTE = re.compile(r"^Note \[(?P<model>[^,\]]+),\s*n=(?P<n>\d+)\]:\s*(?P<te
 
 def read_annotated_csv(path) -> tuple[pd.DataFrame, list[str]]:
     """Read a CSV file with ``#`` header notes; return (data, note lines without '# ')."""
+    if not Path(path).is_file():
+        raise FileNotFoundError(
+            f"{path}: reference data not found (reference directory {REFERENCE_DIR}; "
+            "install with 'pip install -e .' from a clone, or set HARNESS_REFERENCE)")
     notes, rows = [], []
     for line in Path(path).read_text().splitlines():
         if line.startswith("#"):

@@ -106,21 +106,32 @@ def _best(g, metric):
             + " < ".join(parts) + ".")
 
 
-#: line styles of the variant combinations (colour and marker are the model's)
+#: line styles of the variant combinations (colour and marker are the model's);
+#: past the eighth combination they repeat with a thicker line
 LINE_STYLES = ["-", "--", ":", "-.", (0, (5, 1)), (0, (3, 1, 1, 1)), (0, (1, 3)),
                (0, (6, 2, 1, 2, 1, 2))]
 
 
+def _key(values) -> tuple:
+    """A hashable, comparable key of one combination of parameter values: numpy
+    scalars as Python ones (pandas 2 groupby keys are numpy scalars), NaN == NaN."""
+    return tuple(repr(v.item() if isinstance(v, np.generic) else v) for v in values)
+
+
 def _variant_lines(df, variant):
-    """The sorted combinations of the ``variant`` columns' values and a function
-    giving each combination's line style."""
-    combos = sorted({tuple(map(repr, k)) for k in df[variant].itertuples(index=False)}) \
-        if variant else [()]
+    """The distinct combinations of the ``variant`` columns' values (one row of
+    values each, sorted) and a function giving a combination's (ls, lw)."""
+    first = {}
+    for k in df[variant].itertuples(index=False) if variant else []:
+        first.setdefault(_key(k), tuple(k))
+    keys = sorted(first)
 
     def style(rest):
-        return LINE_STYLES[combos.index(tuple(map(repr, rest))) % len(LINE_STYLES)] \
-            if rest else "-"
-    return combos, style
+        if not rest:
+            return "-", 1.5
+        i = keys.index(_key(rest))
+        return LINE_STYLES[i % len(LINE_STYLES)], 1.5 + 1.2 * (i // len(LINE_STYLES))
+    return [first[k] for k in keys], style
 
 
 def _legend(ax, df, variant, style):
@@ -131,18 +142,20 @@ def _legend(ax, df, variant, style):
     handles = []
     for model in sorted(df["model"].unique()):
         st = model_style(model)
-        handles.append(Line2D([], [], color=st["color"], marker=st["marker"], ls="-",
+        handles.append(Line2D([], [], color=st["color"], marker=st["marker"], ls="none",
                               label=model))
-    if variant:
-        for rest in sorted({tuple(k) for k in df[variant].itertuples(index=False)},
-                           key=lambda k: tuple(map(repr, k))):
-            handles.append(Line2D([], [], color="0.3", ls=style(rest), label=", ".join(
-                f"{c} = {fmt_param(v)}" for c, v in zip(variant, rest))))
+    combos, _ = _variant_lines(df, variant)
+    for rest in combos:
+        ls, lw = style(rest)
+        handles.append(Line2D([], [], color="0.3", ls=ls, lw=lw, label=", ".join(
+            f"{c} = {fmt_param(v)}" for c, v in zip(variant, rest))))
     ax.legend(handles=handles, loc="center left", bbox_to_anchor=(1.02, 0.5),
               frameon=False, fontsize=8, handlelength=3)
 
 
 def _error_vs_n(df, kind, out_dir):
+    if df["n"].nunique() < 2:
+        return []  # a study at one resolution: its tables and dt figure say it
     metrics = METRICS[kind]
     fig, axes = plt.subplots(1, len(metrics), figsize=(4.2 * len(metrics) + 1.5, 3.8),
                              squeeze=False, layout="constrained")
@@ -150,11 +163,12 @@ def _error_vs_n(df, kind, out_dir):
     ensembles = ensemble_keys(df) is not None
     _, style = _variant_lines(df, variant)
     for ax, (metric, name) in zip(axes[0], metrics):
-        for (model, *rest), g in df.groupby(["model"] + variant):
+        for (model, *rest), g in df.groupby(["model"] + variant, dropna=False):
             st = model_style(model)
             by_n = g.groupby("n")[metric]
             med = by_n.median().clip(lower=1e-16)
-            ax.loglog(med.index, med.to_numpy(), ls=style(rest), marker=st["marker"],
+            ls, lw = style(rest)
+            ax.loglog(med.index, med.to_numpy(), ls=ls, lw=lw, marker=st["marker"],
                       color=st["color"])
             if ensembles:
                 lo, hi = by_n.min().clip(lower=1e-16), by_n.max().clip(lower=1e-16)
@@ -187,19 +201,23 @@ def _error_vs_dt(df, kind, out_dir):
     _, style = _variant_lines(df, others)
     fig, axes = plt.subplots(1, len(metrics), figsize=(4.2 * len(metrics) + 1.5, 3.8),
                              squeeze=False, layout="constrained")
+    drawn = []
     for ax, (metric, name) in zip(axes[0], metrics):
         for (model, *rest), g in df.groupby(["model"] + others, dropna=False):
             g = g.sort_values("dt_used")
             if g[metric].notna().sum() < 2:
                 continue
             st = model_style(model)
-            ax.loglog(g["dt_used"], g[metric].clip(lower=1e-16), ls=style(rest),
+            ls, lw = style(rest)
+            ax.loglog(g["dt_used"], g[metric].clip(lower=1e-16), ls=ls, lw=lw,
                       marker=st["marker"], color=st["color"])
+            drawn.append(g)
         ax.xaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
         ax.set_xlabel("time step used")
         ax.set_title(name, fontsize=9)
         ax.grid(True, which="both", alpha=0.3)
-    _legend(axes[0][-1], df, others, style)
+    if drawn:
+        _legend(axes[0][-1], pd.concat(drawn), others, style)
     fig.suptitle(f"{TITLES[kind]}: errors against the time step")
     return [figure_block(fig, out_dir, "fig_errors_dt", "Errors against the time step",
                          "Each error measure against the step used (a case with dt = 0 "

@@ -1,4 +1,5 @@
-"""asv accuracy benchmarks: the patch test's errors and convergence orders.
+"""asv accuracy benchmarks: the patch test's errors and convergence orders, and the
+quick cavity's u_min error against Ghia.
 
 ``track_*`` values are deterministic (seeded layouts), so any change between
 commits is a change of the numerics, not noise; ``asv compare`` / ``asv
@@ -52,13 +53,23 @@ class TrackCavityError:
 
     Deterministic (lattice start, fixed step count), so a change is a change of
     the numerics; dx = 0.025, where cavity_quick's gates sit, takes about 30 s
-    per model, this a few seconds.
+    per model, this about 10 s.
     """
 
     params = (["VISC-01", "VISC-03", "VISC-04"],)
     param_names = ["model"]
     unit = "|u_min - u_min,Ghia|, Re = 100"
     timeout = 300
+
+    def setup(self, model):
+        from pathlib import Path
+
+        from harness import reference
+
+        # asv's own environments install a wheel, which lacks the repository's
+        # reference/ (Ghia's tables): read them from the checkout beside this file
+        if not reference.REFERENCE_DIR.exists():
+            reference.REFERENCE_DIR = Path(__file__).resolve().parents[2] / "reference"
 
     def track_err_u_min(self, model):
         from harness.cases.cavity import CavityCase
