@@ -223,3 +223,28 @@ def test_cli_output_cut_short_by_a_pipe_gives_no_traceback():
                           shell=True, capture_output=True, text=True, timeout=120)
     assert proc.stdout.count("\n") == 1
     assert "Traceback" not in proc.stderr and "BrokenPipe" not in proc.stderr, proc.stderr
+
+
+def test_every_committed_record_keeps_its_id():
+    """Each committed record's own fields give back the id it is stored under, and
+    that id is one of its suite's current cases: a change to a case class or a
+    default (a field renamed, a default moved, a base class) that would make the
+    runner recompute finished campaign cases, or drop them from the committed
+    reports, fails here first."""
+    import dataclasses
+
+    from harness.cases import KINDS, case_id
+
+    suites = {s.name: s for s in map(load_suite, sorted((ROOT / "suites").glob("*.toml")))}
+    checked = 0
+    for folder in sorted(p for p in (ROOT / "reports" / "records").iterdir() if p.is_dir()):
+        ids = set(suites[folder.name].ids())
+        for f in sorted(folder.glob("*.json")):
+            rec = json.loads(f.read_text())
+            cls = KINDS[rec["kind"]]
+            names = {x.name for x in dataclasses.fields(cls)}
+            case = cls(**{k: v for k, v in rec.items() if k in names})
+            assert case_id(case) == rec["case_id"] == f.stem, f
+            assert f.stem in ids, f"{f}: not a case of suites/{folder.name}"
+            checked += 1
+    assert checked > 200  # the campaign and study records are all there
