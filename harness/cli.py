@@ -245,14 +245,18 @@ def cmd_gate(args) -> int:
 
 def cmd_list(args) -> int:
     if args.suite:
+        from .cases import case_id
         from .runner import Store
 
         suite = _load(args.suite)
         store = Store(args.store)
-        for cid in suite.ids():
+        checkpoints = store.suite_dir(suite.name) / ".checkpoints"
+        for case in suite.cases:
+            cid = case_id(case)
             rec = store.read(suite.name, cid)
             state = rec.get("status", "?") if rec else "missing"
-            print(f"{state:8s} {cid}")
+            print(f"{state:8s} {cid}" + ("" if rec else _progress(checkpoints / f"{cid}.npz",
+                                                                    case)))
         return 0
     from .cases import KINDS
     from .kernels import KERNELS
@@ -269,6 +273,21 @@ def cmd_list(args) -> int:
     if suites:
         print("suites: " + ", ".join(str(s) for s in suites))
     return 0
+
+
+def _progress(checkpoint: Path, case) -> str:
+    """How far an unfinished long case got: its checkpoint's step and time."""
+    if not checkpoint.is_file():
+        return ""
+    import numpy as np
+
+    try:
+        with np.load(checkpoint) as z:
+            step, t = int(z["step"]), float(z["t"])
+    except Exception as exc:  # a checkpoint that cannot be read is reported, not fatal
+        return f"  (checkpoint {checkpoint} unreadable: {exc})"
+    t_end = getattr(case, "t_end", None)
+    return f"  (checkpoint at step {step}, t = {t:g}" + (f" of {t_end:g})" if t_end else ")")
 
 
 def cmd_compare(args) -> int:

@@ -248,3 +248,25 @@ def test_every_committed_record_keeps_its_id():
             assert f.stem in ids, f"{f}: not a case of suites/{folder.name}"
             checked += 1
     assert checked > 200  # the campaign and study records are all there
+
+
+def test_list_shows_how_far_an_unfinished_case_got(tmp_path, capsys):
+    """A long case killed mid-run has no record yet but a checkpoint: ``harness list``
+    says where it will resume, and a damaged checkpoint is named, not a traceback."""
+    import numpy as np
+
+    from harness.cases import case_id
+    from harness.cases.cavity import CavityCase
+
+    path = write(tmp_path, 'name = "cav"\nkind = "cavity"\n[[cases]]\n'
+                           'model = ["VISC-01", "VISC-03"]\nn = 20\nre = 100.0\nt_end = 10.0\n')
+    ck = tmp_path / "st" / "cav" / ".checkpoints"
+    ck.mkdir(parents=True)
+    cid = case_id(CavityCase(model="VISC-01", n=20, re=100.0, t_end=10.0))
+    np.savez(ck / f"{cid}.npz", step=1234, t=2.5)
+    bad = case_id(CavityCase(model="VISC-03", n=20, re=100.0, t_end=10.0))
+    (ck / f"{bad}.npz").write_bytes(b"not an npz")
+    assert cli.main(["list", str(path), "--store", str(tmp_path / "st")]) == 0
+    out = capsys.readouterr().out.splitlines()
+    assert out[0] == f"missing  {cid}  (checkpoint at step 1234, t = 2.5 of 10)"
+    assert out[1].startswith(f"missing  {bad}  (checkpoint ") and "unreadable" in out[1]
