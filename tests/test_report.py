@@ -176,3 +176,22 @@ def test_cavity_verdict_does_not_rank_models_closer_than_the_measured_spread():
     assert "best model by Err(u_min) is VISC-01" in text
     assert "VISC-01, VISC-03 and VISC-04 lie within 15%" in text
     assert (0.0175 - 0.0150) / 0.0175 < ERR_SPREAD < (0.0323 - 0.0150) / 0.0323
+
+
+def test_cavity_verdict_reports_a_partly_finished_finer_resolution():
+    """While the campaign's finest cases are running the ranking stays at the finest
+    complete resolution, and the finished finer results are named as partial."""
+    import pandas as pd
+
+    from harness.report.cavity import GHIA_METRICS, _verdict
+
+    rows = [{"model": m, "n": n, "err_u_min": e / n, "ghia_u_rms": e / n}
+            for m, e in {"VISC-01": 1.5, "VISC-02": 3.2, "VISC-03": 1.6, "VISC-04": 1.8}.items()
+            for n in (50, 100)]
+    rows += [{"model": "VISC-02", "n": 200, "err_u_min": 0.0100, "ghia_u_rms": 0.0146},
+             {"model": "VISC-01", "n": 200, "err_u_min": 0.0022, "ghia_u_rms": 0.018}]
+    text = " ".join(b["text"] for b in _verdict(pd.DataFrame(rows), False, GHIA_METRICS))
+    assert "every model's result (n = 100, dx = 0.01)" in text
+    assert ("At the finer n = 200 (dx = 0.005) only VISC-01 (0.0022), VISC-02 (0.0100) "
+            "have finished; VISC-03, VISC-04 not yet, so the models are not ranked there."
+            in text)

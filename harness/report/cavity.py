@@ -154,6 +154,14 @@ def _verdict(g, cylinder, metrics, re=1000.0) -> list[dict]:
             dec.append(f"{model} {'falls' if np.all(np.diff(m[key]) < 0) else 'does not fall'}")
     if dec:
         text += " Err with resolution: " + ", ".join(dec) + "."
+    finer = g[(g["n"] > n_max) & g[key].notna()]
+    for n, m in finer.groupby("n"):
+        done = m.sort_values(key)
+        missing = sorted(set(g["model"]) - set(done["model"]))
+        text += (f" At the finer n = {int(n)} (dx = {1 / n:g}) only "
+                 + ", ".join(f"{r.model} ({getattr(r, key):.4f})" for r in done.itertuples())
+                 + " have finished" + (f"; {', '.join(missing)} not yet, so the models are "
+                                       "not ranked there" if missing else "") + ".")
     blocks.append({"type": "verdict", "text": text})
     agree = "agrees with" if best == "VISC-04" else "differs from"
     scale = ("" if n_max >= 200 else
