@@ -250,7 +250,7 @@ def cmd_list(args) -> int:
 
         suite = _load(args.suite)
         store = Store(args.store)
-        checkpoints = store.suite_dir(suite.name) / ".checkpoints"
+        checkpoints = store.checkpoint_dir(suite.name)
         for case in suite.cases:
             cid = case_id(case)
             rec = store.read(suite.name, cid)

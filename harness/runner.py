@@ -43,6 +43,10 @@ class Store:
     def path(self, suite: str, cid: str) -> Path:
         return self.suite_dir(suite) / f"{cid}.json"
 
+    def checkpoint_dir(self, suite: str) -> Path:
+        """Where the suite's long cases keep their checkpoints."""
+        return self.suite_dir(suite) / ".checkpoints"
+
     def read(self, suite: str, cid: str) -> dict | None:
         p = self.path(suite, cid)
         try:
@@ -261,7 +265,7 @@ def run_suite(suite, store: Store, *, jobs: int = 1, force: bool = False,
             raise ExecutorError(DASK_HINT) from None
     summary = RunSummary(total=len(suite.cases))
     # long cases checkpoint here; --force starts them afresh
-    workdir = str(store.suite_dir(suite.name) / ".checkpoints")
+    workdir = str(store.checkpoint_dir(suite.name))
     if force:
         shutil.rmtree(workdir, ignore_errors=True)
     todo = []
