@@ -503,8 +503,21 @@ def _divergence(pos, vals, vol, h, kid, eta2, indptr, indices, rows, per, out):
 
 
 def divergence(pos, velocity, volume, h, *, kernel="cubic", neighbours=None,
-               targets=None):
-    """Eq. 4 with constant density: div u_i = -sum_j V_j u_ij . grad_i W_ij."""
+               targets=None, corrected=False):
+    """Eq. 4 with constant density: div u_i = -sum_j V_j u_ij . grad_i W_ij.
+
+    ``corrected=True``: the trace of the corrected gradient (Eqs. 18-19,
+    :func:`gradient`), exact for linear velocity fields on any layout.  Eq. 4
+    is exact for them only where sum_j V_j x_ij grad_i W_ij is -I, e.g. on a
+    full lattice: for the shear u = (y, 0) on rows sliding past each other (a
+    Couette flow) it is sum_j V_j y_ij d_x W_ij, not zero.
+    """
+    if corrected:
+        grad = gradient(pos, velocity, volume, h, corrected=True, kernel=kernel,
+                        neighbours=neighbours, targets=targets)
+        if grad.ndim != 3 or grad.shape[1] != grad.shape[2]:
+            raise ValueError("velocity must have one component per dimension")
+        return np.einsum("naa->n", grad)
     pos, vals, _, vol, h, kid, eta, nb, rows = _prepare(
         pos, velocity, volume, h, kernel, 0.0, neighbours, targets)
     if vals.shape[1] != pos.shape[1]:

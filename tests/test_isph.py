@@ -18,10 +18,10 @@ def periodic_box(n, amplitude=0.0, seed=1):
     return pos, dx, h, nb
 
 
-def project(pos, dx, h, nb, u, source):
+def project(pos, dx, h, nb, u, source, corrected=False):
     vol = np.full(len(pos), dx * dx)
     wall = np.zeros(len(pos), dtype=bool)
-    div = op.divergence(pos, u, vol, h, neighbours=nb)
+    div = op.divergence(pos, u, vol, h, neighbours=nb, corrected=corrected)
     kc = kernel_constants(kernel_id("cubic"), h, 2)
     a, wall_term, rows = ppe.assemble(pos, vol, wall, kc, (0.01 * h) ** 2, nb, nb.period,
                                       np.zeros(len(pos)))
@@ -30,7 +30,7 @@ def project(pos, dx, h, nb, u, source):
     p, ok = ppe.PressureSolver().solve(a, -b + wall_term, np.zeros(len(pos)), 0, singular=True)
     assert ok
     u_new = u - dt * op.gradient(pos, p, vol, h, neighbours=nb)
-    div_new = op.divergence(pos, u_new, vol, h, neighbours=nb)
+    div_new = op.divergence(pos, u_new, vol, h, neighbours=nb, corrected=corrected)
     return np.sqrt(np.mean(div**2)), np.sqrt(np.mean(div_new**2))
 
 
@@ -44,6 +44,9 @@ def test_projection_reduces_divergence(amplitude):
     assert after < 0.1 * before
     before_p, after_p = project(pos, dx, h, nb, u, ppe.source_printed)
     assert after_p > before_p
+    # the corrected divergence (SolverConfig.divergence) with the same PPE matrix
+    before_c, after_c = project(pos, dx, h, nb, u, ppe.source, corrected=True)
+    assert after_c < 0.1 * before_c
 
 
 def test_ppe_matrix_is_minus_the_visc01_laplacian():
@@ -273,6 +276,33 @@ def test_printed_alpha_at_the_viscous_step_drives_normal_flow_in_couette():
     # 2x: the measured ratio is 4; either variant's v at t = 0.1 is already >> round-off
     assert printed > 2.0 * advective
     assert advective < 1e-2
+
+
+def test_steady_couette_is_a_fixed_point_only_with_the_corrected_divergence():
+    """Couette's steady profile u = (y, 0) as the start (n = 20, no shifting, mirror
+    ghosts, alpha = 0): the viscous term is zero (VISC-03, linear ghosts), so only the
+    PPE can move it.  As rows slide, Eq. 4 sees a divergence of about 1 % of the shear
+    (test_plain_divergence_of_a_shear_on_sliding_rows_is_not_zero) and the projection
+    answers it with normal velocities; with the corrected divergence the profile stays.
+    Measured to t = 0.1: max |v| 3.1e-3 with Eq. 4, 5.6e-6 corrected."""
+    from dataclasses import replace
+
+    from harness.cases.channel import WALLS, CouetteCase
+
+    def vy_max(divergence):
+        case = CouetteCase(model="VISC-03", n=20, shift_a=0.0, wall_ghost="mirror",
+                           divergence=divergence)
+        cfg, state, domain = case.setup()
+        cfg = replace(cfg, alpha=0.0)
+        f = ~state.is_wall
+        state.velocity[f, 0] = state.pos[f, 1]
+        s = Solver(cfg, state, domain=domain, series_every=100, wall_geometry=WALLS)
+        s.run(0.1)
+        return float(np.abs(s.state.velocity[f, 1]).max())
+
+    plain, corrected = vy_max("plain"), vy_max("corrected")
+    # 1e-4 of U: 20 times the measured corrected value, 30 times below Eq. 4's
+    assert corrected < 1e-4 < plain
 
 
 def test_the_ppe_uses_the_scaled_alpha():

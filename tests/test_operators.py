@@ -238,6 +238,38 @@ def test_divergence_eq4_and_interpolation_eq1():
     assert np.abs(fi / f[inside] - 1).max() < 5e-3
 
 
+@pytest.mark.parametrize("dim", [2, 3])
+def test_corrected_divergence_is_exact_for_linear_fields(dim):
+    """The trace of the corrected gradient (Eqs. 18-19): exact for a linear velocity
+    on disordered particles, where Eq. 4 is off by a percent-sized lattice-sum error."""
+    pos, inside, dx, h = make_lattice(12 if dim == 3 else 20, dim, amplitude=0.5)
+    a = np.arange(1.0, dim * dim + 1).reshape(dim, dim) * [1, -1, 0.5][:dim]
+    u = pos @ a.T + 0.3
+    div = op.divergence(pos, u, dx**dim, h, targets=inside, corrected=True)[inside]
+    assert np.abs(div - np.trace(a)).max() < 1e-9 * np.abs(a).max()
+    plain = op.divergence(pos, u, dx**dim, h, targets=inside)[inside]
+    assert np.abs(plain - np.trace(a)).max() > 1e-2 * np.abs(a).max()
+
+
+def test_plain_divergence_of_a_shear_on_sliding_rows_is_not_zero():
+    """u = (y, 0) is divergence-free.  On rows that slide past each other (row m moved
+    by m s along x, as in a Couette flow), Eq. 4 gives sum_j V_j y_ij d_x W_ij, which
+    does not vanish and does not shrink with dx (-0.0105 |du/dy| at s = 0.3 dx, n = 20
+    and 40); the corrected divergence is zero."""
+    worst = []
+    for n in (20, 40):
+        pos, inside, dx, h = make_lattice(n, 2)
+        row = np.round(pos[:, 1] / dx - 0.5)
+        pos[:, 0] += 0.3 * dx * row
+        u = np.stack([pos[:, 1], np.zeros(len(pos))], 1)
+        plain = op.divergence(pos, u, dx**2, h, targets=inside)[inside]
+        corr = op.divergence(pos, u, dx**2, h, targets=inside, corrected=True)[inside]
+        assert np.abs(corr).max() < 1e-9
+        worst.append(np.abs(plain).min())
+    assert worst[0] > 0.005
+    assert worst[1] == pytest.approx(worst[0], rel=1e-6)
+
+
 def test_targets_only_evaluates_selected_particles():
     pos, inside, dx, h = make_lattice(12, 2, amplitude=0.5)
     f = (pos**4).sum(1)

@@ -27,6 +27,7 @@ from typing import ClassVar
 import numpy as np
 
 from .. import particles
+from ..isph.mirror import BoxWalls, CircleWall
 from ..openfoam.metrics import extremum, finest_reference, openfoam_deviation
 from ..openfoam.spec import CYLINDER_CENTRE, CYLINDER_RADIUS
 from ..reference import GHIA_RE, ghia_profile
@@ -51,6 +52,12 @@ def cavity_layout(n, cylinder=False):
     vel = np.zeros_like(pos)
     vel[pos[:, 1] > 1.0, 0] = 1.0
     return pos, vel, wall
+
+
+def wall_geometry(cylinder):
+    """The box walls and, with ``cylinder``, the cylinder (for mirror-point ghosts)."""
+    box = BoxWalls(lo=(0.0, 0.0), hi=(1.0, 1.0))
+    return (box, CircleWall(centre=CYLINDER[:2], radius=CYLINDER[2])) if cylinder else (box,)
 
 
 def reflect_into(cylinder):
@@ -141,7 +148,8 @@ class CavityCase(ISPHCase):
         state = initial_state(pos, vel, wall)
         solver, wall_s = run_solver(self, cfg, state, domain=(np.zeros(2), np.ones(2)),
                                     series_every=10, checkpoint_every=every, callback=watch,
-                                    constraint=reflect_into(self.cylinder))
+                                    constraint=reflect_into(self.cylinder),
+                                    wall_geometry=wall_geometry(self.cylinder))
         return {**solver_metrics(solver, wall_s), **self._sample(solver),
                 "wall_reflections": int(solver.reflections),
                 "steady_time": steady["t"], "steady_criterion":

@@ -20,11 +20,14 @@ from typing import ClassVar
 import numpy as np
 
 from .. import particles
+from ..isph.mirror import BoxWalls
 from .base import require
 from .isph_common import ISPHCase, config_for, initial_state, run_solver, solver_metrics
 
 LAYERS = 4
 TIMES = (0.1, 0.2, 1.0)
+#: the walls y = 0 and y = 1 (x is periodic)
+WALLS = (BoxWalls(lo=(0.0, 0.0), hi=(1.0, 1.0), axes=(1,)),)
 
 
 def poiseuille(y, t, nu=1.0, force=8.0, terms=200):
@@ -90,7 +93,7 @@ class _ChannelCase(ISPHCase):
             out[f"profile_u_{tag}"] = u[order][:: max(1, len(y) // 200)].tolist()
 
         solver, wall_s = run_solver(self, cfg, state, domain=domain, stops=TIMES,
-                                    on_stop=sample, series_every=10)
+                                    on_stop=sample, series_every=10, wall_geometry=WALLS)
         steady = "t1"
         out["err_rel_l2_steady"] = out[f"err_rel_l2_{steady}"]
         out["u_centre_error_steady"] = abs(out[f"u_centre_{steady}"]

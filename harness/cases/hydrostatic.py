@@ -17,6 +17,7 @@ from typing import ClassVar
 import numpy as np
 
 from .. import particles
+from ..isph.mirror import BoxWalls
 from .base import require
 from .isph_common import ISPHCase, config_for, initial_state, run_solver, solver_metrics
 
@@ -47,7 +48,8 @@ class HydrostaticCase(ISPHCase):
         if self.start == "rest":
             state.pressure[:] = g * (1.0 - pos[:, 1])
         solver, wall_s = run_solver(self, cfg, state,
-                                    domain=(np.zeros(2), np.ones(2)), series_every=5)
+                                    domain=(np.zeros(2), np.ones(2)), series_every=5,
+                                    wall_geometry=(BoxWalls(lo=(0.0, 0.0), hi=(1.0, 1.0)),))
         st = solver.state
         f = solver.fluid
         p = st.pressure[f] - st.pressure[f].mean()

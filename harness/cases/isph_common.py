@@ -9,7 +9,7 @@ import numba
 import numpy as np
 
 from ..isph import FlowState, Solver, SolverConfig
-from ..isph.config import ALPHA_SCALINGS
+from ..isph.config import ALPHA_SCALINGS, DIVERGENCES, WALL_GHOSTS
 from ..isph.shifting import CARRY_ORDERS
 from .base import case_id, id_neutral, require
 
@@ -33,6 +33,8 @@ class ISPHCase:
     shift_a: float = 20.0     # 0: no shifting
     alpha_scaling: str = id_neutral("step")  # Eq. 13 alpha: "step", "time" or "advective"
     shift_carry: int = id_neutral(1)  # order of the shifting's velocity carry (1 or 2)
+    wall_ghost: str = id_neutral("adami")  # no-slip ghost velocity: "adami" or "mirror"
+    divergence: str = id_neutral("plain")  # div u* in the PPE source: "plain" or "corrected"
 
     def __post_init__(self):
         validate_common(self)
@@ -55,6 +57,11 @@ def validate_common(case):
     require(case.alpha_scaling in ALPHA_SCALINGS, "alpha_scaling", case.alpha_scaling,
             "'step' (Eq. 13 as printed), 'time' (alpha scaled with dt below the limit "
             "step) or 'advective' (below the CFL step)")
+    require(case.wall_ghost in WALL_GHOSTS, "wall_ghost", case.wall_ghost,
+            "'adami' (Shepard mean around the wall particle) or 'mirror' (linear MLS at "
+            "its mirror point)")
+    require(case.divergence in DIVERGENCES, "divergence", case.divergence,
+            "'plain' (Eq. 4) or 'corrected' (trace of the corrected gradient)")
 
 
 def config_for(case, *, nu, u_ref, gravity=(0.0, 0.0), period=()):
@@ -62,12 +69,17 @@ def config_for(case, *, nu, u_ref, gravity=(0.0, 0.0), period=()):
                         h_factor=case.h_factor, dt=case.dt or None, u_ref=u_ref,
                         gravity=gravity, period=period, shifting=case.shift_a > 0,
                         shift_a=case.shift_a or 1.0, alpha_scaling=case.alpha_scaling,
-                        shift_carry=case.shift_carry)
+                        shift_carry=case.shift_carry, wall_ghost=case.wall_ghost,
+                        divergence=case.divergence)
 
 
 def run_solver(case, cfg, state, *, domain=None, t_end=None, stops=(), on_stop=None,
-               series_every=1, checkpoint_every=0, callback=None, constraint=None):
+               series_every=1, checkpoint_every=0, callback=None, constraint=None,
+               wall_geometry=None):
     """Run to t_end, calling on_stop(solver, t) at each time in ``stops``.
+
+    ``wall_geometry``: the case's walls (:mod:`harness.isph.mirror`), for the
+    mirror-point ghost velocities.
 
     ``callback(solver)`` after every step may return True to stop early.
 
@@ -77,10 +89,11 @@ def run_solver(case, cfg, state, *, domain=None, t_end=None, stops=(), on_stop=N
     ck = checkpoint_dir() / f"{case_id(case)}.npz" if checkpoint_every else None
     if ck is not None:
         solver = Solver.resume(cfg, state, ck, domain=domain, checkpoint_every=checkpoint_every,
-                               series_every=series_every, constraint=constraint)
+                               series_every=series_every, constraint=constraint,
+                               wall_geometry=wall_geometry)
     else:
         solver = Solver(cfg, state, domain=domain, series_every=series_every,
-                        constraint=constraint)
+                        constraint=constraint, wall_geometry=wall_geometry)
     stopped = False
     for t_stop in sorted(stops) + [t_end if t_end is not None else case.t_end]:
         if stopped:

@@ -9,6 +9,10 @@ from .shifting import CARRY_ORDERS
 
 #: how Eq. 13's alpha depends on dt (SolverConfig.alpha_effective)
 ALPHA_SCALINGS = ("step", "time", "advective")
+#: how wall particles get their no-slip ghost velocity (see :mod:`.walls`, :mod:`.mirror`)
+WALL_GHOSTS = ("adami", "mirror")
+#: the velocity divergence in the PPE source (operators.divergence)
+DIVERGENCES = ("plain", "corrected")
 
 
 @dataclass(frozen=True)
@@ -28,7 +32,14 @@ class SolverConfig:
     18-19 on P_j - P_i, insensitive to the pressure level) or "symmetric"
     (Eq. 3).  ``ppe_amg``: the PPE's AMG preconditioner (pyamg Ruge-Stueben or
     smoothed aggregation, :data:`.ppe.AMG_METHODS`); ``amg_every``: steps between
-    its rebuilds.
+    its rebuilds.  ``wall_ghost``: the no-slip ghost velocity of wall particles,
+    "adami" (2 u_w minus the Shepard mean of the fluid around the wall particle,
+    :mod:`.walls`) or "mirror" (2 u_w minus the linear MLS fluid velocity at
+    its mirror point, :mod:`.mirror`; the solver then needs the wall geometry).
+    ``divergence``: div u* in the PPE source (Eq. 13), "plain" (Eq. 4) or
+    "corrected" (trace of the corrected gradient, exact for linear fields; see
+    :func:`harness.operators.divergence`).  The ``max_div`` series is Eq. 4's
+    either way, so that runs compare.
     """
 
     model: str
@@ -55,6 +66,8 @@ class SolverConfig:
     ppe_maxiter: int = 2000
     amg_every: int = 10
     skin: float = 0.2
+    wall_ghost: str = "adami"
+    divergence: str = "plain"
     period: tuple = field(default_factory=tuple)
 
     def __post_init__(self):
@@ -75,6 +88,12 @@ class SolverConfig:
         if self.shift_carry not in CARRY_ORDERS:
             raise ValueError(f"shift_carry must be one of {CARRY_ORDERS}, "
                              f"got {self.shift_carry!r}")
+        if self.wall_ghost not in WALL_GHOSTS:
+            raise ValueError(f"wall_ghost must be one of {', '.join(WALL_GHOSTS)}, "
+                             f"got {self.wall_ghost!r}")
+        if self.divergence not in DIVERGENCES:
+            raise ValueError(f"divergence must be one of {', '.join(DIVERGENCES)}, "
+                             f"got {self.divergence!r}")
         if not 0.0 <= self.alpha <= 1.0:
             raise ValueError(f"alpha must lie in [0, 1], got {self.alpha}")
 

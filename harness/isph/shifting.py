@@ -54,7 +54,8 @@ def near_walls(fluid, neighbours, levels=2):
 
     The second-order carry leaves them at first order: a wall particle's
     velocity is Adami's ghost 2 u_w - u~, which mirrors the profile across
-    the wall and so flips the sign of its curvature.  The gradient at a fluid
+    the wall and so flips the sign of its curvature (the mirror-point ghosts of
+    :mod:`.mirror` are exact for linear profiles but flip curvature too).  The gradient at a fluid
     particle next to a wall sees that mirror, and the Hessian one hop further
     sees it through that gradient (channel, u = y (1 - y), n = 20: d2u/dy2 =
     +4.1 and -0.9 on the first two fluid rows instead of -2; -1.94 on the third).

@@ -2,12 +2,14 @@
 
 One step, from (r_n, u_n, p_n):
 
-1. neighbours at r_n; wall ghost velocities (Adami 2012); viscous term
+1. neighbours at r_n; wall ghost velocities (Adami 2012, or at mirror points,
+   ``wall_ghost``); viscous term
    lap u by the configured registry model (targets: fluid);
 2. prediction (Eqs. 7-9): u* = u_n + dt (nu lap u + g), r* = r_n + dt u*;
 3. neighbours at r*; wall pressures extrapolated from the last pressure;
    density ratio rho*/rho_0 (Eq. 1 summation over the reference density of
-   t = 0) and div u* (Eq. 4, walls at their prescribed velocity);
+   t = 0) and div u* (Eq. 4, or the corrected divergence; walls at their
+   prescribed velocity);
 4. PPE (Eqs. 13-14, consistent signs, see :mod:`.ppe`) for the fluid
    pressure; wall pressures updated from it;
 5. correction (Eqs. 10-11): u_{n+1} = u* - dt grad p / rho at r*;
@@ -35,7 +37,7 @@ import numpy as np
 from .. import operators
 from ..kernels import kernel_constants, kernel_id, support_radius
 from ..neighbours import find_neighbours
-from . import ppe, shifting, walls
+from . import mirror, ppe, shifting, walls
 from .config import SolverConfig
 from .state import FlowState
 
@@ -70,12 +72,14 @@ class Solver:
     """Advance a :class:`FlowState` with a :class:`SolverConfig`.
 
     ``domain``: (lo, hi) arrays; a fluid particle outside [lo - 2h, hi + 2h]
-    on a non-periodic axis counts as a blow-up.
+    on a non-periodic axis counts as a blow-up.  ``wall_geometry``: the walls
+    (:class:`.mirror.BoxWalls`, :class:`.mirror.CircleWall`), needed with
+    ``wall_ghost = "mirror"``.
     """
 
     def __init__(self, config: SolverConfig, state: FlowState, *, domain=None,
                  checkpoint: str | Path | None = None, checkpoint_every: int = 0,
-                 series_every: int = 1, constraint=None):
+                 series_every: int = 1, constraint=None, wall_geometry=None):
         self.cfg = config
         self.state = state
         d = state.pos.shape[1]
@@ -120,6 +124,13 @@ class Solver:
         for key in SERIES:
             state.series.setdefault(key, [])
         self.fluid = state.fluid
+        self._mirror = None
+        if config.wall_ghost == "mirror" and state.is_wall.any():
+            if not wall_geometry:
+                raise ValueError("wall_ghost = 'mirror' needs the wall geometry "
+                                 "(Solver(..., wall_geometry=[...]))")
+            # wall particles never move, so their mirror points are fixed
+            self._mirror = mirror.mirror_points(state.pos[state.is_wall], wall_geometry)
 
     @property
     def timed_steps(self) -> int:
@@ -145,6 +156,10 @@ class Solver:
         return pos
 
     def _ghost(self, pos, vel, nb):
+        if self._mirror is not None:
+            return mirror.ghost_velocity(pos, vel, self.state.is_wall, self._mirror,
+                                         self.volume, self.h, self.kc, self.cfg.kernel,
+                                         self.per if self.periodic else None)
         out = np.empty_like(vel)
         walls.ghost_velocity(pos, vel, self.state.is_wall, self.kc, nb.indptr, nb.indices,
                              self._per(nb), out)
@@ -201,7 +216,8 @@ class Solver:
         self._wall_pressure(r_star, pressure, nb_s)
         ratio = self._density(r_star, nb_s) / st.density_ref
         div = operators.divergence(r_star, u_star, self.volume, h, kernel=kernel,
-                                   neighbours=nb_s, targets=fluid)
+                                   neighbours=nb_s, targets=fluid,
+                                   corrected=cfg.divergence == "corrected")
         a, wall_term, rows = ppe.assemble(r_star, self.volume, st.is_wall, self.kc,
                                           cfg.eta**2, nb_s, self._per(nb_s), pressure)
         b = ppe.source(cfg.rho, self.alpha, dt, ratio[rows], div[rows])

@@ -1,0 +1,146 @@
+"""Mirror-point ghost velocities (harness.isph.mirror): geometry, exactness, solver wiring."""
+import numpy as np
+import pytest
+
+from harness import operators as op
+from harness import particles
+from harness.cases.cavity import cavity_layout, wall_geometry
+from harness.isph import FlowState, Solver, SolverConfig, mirror, walls
+from harness.kernels import kernel_constants, support_radius
+from harness.neighbours import find_neighbours
+
+
+def channel(n, amplitude=0.0, layers=4):
+    """Fluid on [0,1) x (0,1), periodic in x, ``layers`` wall rows below and above."""
+    dx = 1.0 / n
+    pos, _ = particles.lattice(n, 2, pad=layers)
+    pos = pos[(pos[:, 0] > 0) & (pos[:, 0] < 1)]
+    wall = (pos[:, 1] < 0) | (pos[:, 1] > 1)
+    pos[~wall] = particles.perturb(pos[~wall], dx, amplitude, seed=3)
+    return pos, wall, dx
+
+
+CHANNEL = (mirror.BoxWalls(lo=(0.0, 0.0), hi=(1.0, 1.0), axes=(1,)),)
+
+
+def test_mirror_points_of_channel_box_corner_and_cylinder():
+    w = np.array([[0.3, -0.05], [0.3, 1.15]])
+    assert np.allclose(mirror.mirror_points(w, CHANNEL), [[0.3, 0.05], [0.3, 0.85]])
+    box = (mirror.BoxWalls(lo=(0.0, 0.0), hi=(1.0, 1.0)),)
+    # a corner particle is reflected through the corner
+    assert np.allclose(mirror.mirror_points(np.array([[-0.1, 1.2]]), box), [[0.1, 0.8]])
+    circle = (mirror.CircleWall(centre=(0.5, 0.5), radius=0.25),)
+    m = mirror.mirror_points(np.array([[0.5, 0.3], [0.6, 0.5]]), circle)
+    assert np.allclose(m, [[0.5, 0.2], [0.9, 0.5]])  # radius 0.2 -> 0.3, 0.1 -> 0.4
+    with pytest.raises(ValueError, match="behind no wall"):
+        mirror.mirror_points(np.array([[0.5, 0.5]]), box)
+
+
+def linear_field(pos):
+    x, y = pos[:, 0], pos[:, 1]
+    return np.stack([0.3 + 2.0 * y, -0.5 + 0.7 * y], 1) if pos.shape[1] == 2 else None
+
+
+def ghosts(pos, wall, dx, geometry, field, period=None):
+    """Mirror ghosts for wall particles whose velocity is ``field`` at their foot point
+    and fluid velocity ``field``; returns (ghost velocities, field at the particles)."""
+    h = 1.3 * dx
+    kc = kernel_constants(0, h, pos.shape[1])
+    m = mirror.mirror_points(pos[wall], geometry)
+    vel = field(pos)
+    vel[wall] = field(0.5 * (pos[wall] + m))
+    out = mirror.ghost_velocity(pos, vel, wall, m, dx ** pos.shape[1], h, kc, period=period)
+    return out, field(pos), vel
+
+
+@pytest.mark.parametrize("amplitude", [0.0, 0.5])
+def test_mirror_ghosts_continue_a_linear_profile_exactly(amplitude):
+    """Every wall row, the deep ones included, carries the linear field's own value,
+    on the lattice and on disordered fluid; Adami's ghosts do not (the reason for
+    the option: their profile folds back beyond the first row)."""
+    pos, wall, dx = channel(20, amplitude)
+    out, exact, vel = ghosts(pos, wall, dx, CHANNEL, linear_field, period=(1.0, 0.0))
+    assert np.abs(out - exact).max() < 1e-10
+    assert np.array_equal(out[~wall], exact[~wall])
+    # Adami for u_x = 0.3 + 2 y at the second row, depth 1.5 dx: the linear value is
+    # 0.3 - 3 dx; its Shepard mirror is near 0.3 - 1 dx, an error of about 2 dx
+    h = 1.3 * dx
+    nb = find_neighbours(pos, support_radius("cubic", h), period=(1.0, 0.0))
+    adami = np.empty_like(vel)
+    walls.ghost_velocity(pos, vel, wall, kernel_constants(0, h, 2), nb.indptr, nb.indices,
+                         nb.period, adami)
+    row2 = wall & (np.abs(pos[:, 1] + 1.5 * dx) < 0.3 * dx)
+    assert np.abs(adami[row2, 0] - exact[row2, 0]).min() > 1.0 * dx
+
+
+def test_mirror_ghosts_in_the_cavity_with_cylinder_corners_included():
+    """Box walls, corners (reflected through the corner) and the cylinder: a linear
+    field is continued exactly wherever the mirror point has fluid in reach."""
+    n = 40
+    pos, _, wall = cavity_layout(n, cylinder=True)
+
+    def field(p):
+        x, y = p[:, 0], p[:, 1]
+        return np.stack([1.0 + 2.0 * x - 3.0 * y, 0.5 - x + 4.0 * y], 1)
+
+    out, exact, m = ghosts(pos, wall, 1.0 / n, wall_geometry(True), field)
+    # the cylinder's ghosts are exact only for a field linear across the surface, and
+    # the mirror of a deep cylinder particle reaches at most 4.5 dx into the fluid
+    assert np.abs(out - exact).max() < 1e-9
+    corner = wall & (pos[:, 0] < 0) & (pos[:, 1] > 1)
+    assert corner.sum() == 16
+
+
+def test_mirror_ghosts_in_3d():
+    n = 12
+    dx = 1.0 / n
+    pos, inside = particles.lattice(n, 3, pad=3)
+    wall = ~inside
+    pos[inside] = particles.perturb(pos[inside], dx, 0.4, seed=5)
+    geometry = (mirror.BoxWalls(lo=(0.0,) * 3, hi=(1.0,) * 3, axes=(0, 1, 2)),)
+
+    def field(p):
+        return p @ np.array([[1.0, 0.5, -2.0], [0.0, 3.0, 1.0], [2.0, -1.0, 0.5]]) + 0.25
+
+    out, exact, _ = ghosts(pos, wall, dx, geometry, field)
+    assert np.abs(out - exact).max() < 1e-9
+
+
+@pytest.mark.parametrize("amplitude", [0.0, 0.5])
+@pytest.mark.parametrize("n", [20, 40])
+def test_visc03_sees_no_curvature_in_a_wall_shear_with_mirror_ghosts(n, amplitude):
+    """Couette's steady profile u = y: with mirror ghosts VISC-03's Laplacian is zero at
+    every fluid particle, the first rows included.  With Adami's it is not, on the
+    first row, and it grows as 1/dx (mean 0.45 and 0.91 at n = 20, 40 on the lattice;
+    1.1 and 2.2 disordered): a forcing that does not vanish with resolution, the
+    wall slip measured in the Couette suite."""
+    pos, wall, dx = channel(n, amplitude)
+    h = 1.3 * dx
+    nb = find_neighbours(pos, support_radius("cubic", h), period=(1.0, 0.0))
+    vel = np.zeros_like(pos)
+    vel[:, 0] = pos[:, 1]
+    vel[wall, 0] = np.where(pos[wall, 1] > 1, 1.0, 0.0)
+    m = mirror.mirror_points(pos[wall], CHANNEL)
+    u_m = mirror.ghost_velocity(pos, vel, wall, m, dx * dx, h, kernel_constants(0, h, 2),
+                                period=(1.0, 0.0))
+    lap = op.laplacian("VISC-03", pos, u_m, dx * dx, h, neighbours=nb, targets=~wall)
+    assert np.abs(lap[~wall]).max() < 1e-8
+    u_a = np.empty_like(vel)
+    walls.ghost_velocity(pos, vel, wall, kernel_constants(0, h, 2), nb.indptr, nb.indices,
+                         nb.period, u_a)
+    lap_a = op.laplacian("VISC-03", pos, u_a, dx * dx, h, neighbours=nb, targets=~wall)
+    first = ~wall & (pos[:, 1] < dx)
+    assert lap_a[first, 0].mean() > 0.015 * n
+
+
+def test_solver_with_mirror_ghosts_needs_the_geometry():
+    pos, wall, dx = channel(10)
+    cfg = SolverConfig(model="VISC-03", dx=dx, nu=1.0, period=(1.0, 0.0), wall_ghost="mirror")
+    state = FlowState(pos=pos, velocity=np.zeros_like(pos), is_wall=wall)
+    with pytest.raises(ValueError, match="needs the wall geometry"):
+        Solver(cfg, state)
+    with pytest.raises(ValueError, match="wall_ghost must be one of"):
+        SolverConfig(model="VISC-03", dx=dx, nu=1.0, wall_ghost="morris")
+    solver = Solver(cfg, state, wall_geometry=CHANNEL)
+    solver.step()
+    assert np.isfinite(solver.state.velocity).all()
