@@ -144,3 +144,23 @@ def test_solver_with_mirror_ghosts_needs_the_geometry():
     solver = Solver(cfg, state, wall_geometry=CHANNEL)
     solver.step()
     assert np.isfinite(solver.state.velocity).all()
+
+
+def test_mls_falls_back_to_the_shepard_mean_where_the_fit_is_degenerate():
+    """Fluid particles on one line give a singular linear fit at a point off it; the
+    value is then the Shepard mean of the same particles (finite, not a 1/det blow-up)."""
+    dx = 0.05
+    h = 1.3 * dx
+    line = np.stack([np.arange(20) * dx, np.full(20, 0.5)], 1)
+    pos = np.concatenate([line, [[0.5, 0.5 + dx]]])      # the last one is a wall particle
+    fluid = np.arange(len(pos)) < 20
+    vals = np.stack([line[:, 0], np.zeros(20)], 1)
+    vals = np.concatenate([vals, [[9.0, 9.0]]])
+    kc = kernel_constants(0, h, 2)
+    point = np.array([[0.5, 0.5 + 0.5 * dx]])
+    got = mirror.mls_at(pos, vals, fluid, point, dx * dx, h, kc)
+    from harness.isph.probes import shepard
+    want = shepard(pos, vals, fluid, point, dx * dx, h)
+    assert np.allclose(got, want, rtol=1e-12)
+    # off the line the linear fit along it is still exact: u_x = x at x = 0.5
+    assert got[0, 0] == pytest.approx(0.5, rel=1e-9)

@@ -38,8 +38,9 @@ from ..kernels import eval_c, support_radius
 from ..neighbours import find_neighbours
 from ..operators import _sep
 
-#: below this value of det(M) / (sum V W)^(d+1) ... the fit is degenerate
-#: (fluid neighbours on a line, or one particle); the Shepard mean is used then
+#: the fit is degenerate (fluid neighbours on a line, or a single one) where the
+#: determinant of M scaled to a unit diagonal falls below this; the Shepard mean
+#: of the same neighbours is used there
 DEGENERATE = 1e-8
 
 
@@ -134,7 +135,7 @@ def _mls_linear(allpos, vals, fluid, vol, kc, n_part, indptr, indices, per, out)
             for c in range(k):
                 out[t, c] = np.nan
             continue
-        # scale-free test: M with rows/columns of the offsets divided by sqrt(second moment)
+        # scale-free test: det of D M D with D = diag(M)^(-1/2), which lies in (0, 1]
         scale = np.empty(d + 1)
         scale[0] = 1.0 / np.sqrt(sw)
         for a in range(1, d + 1):
