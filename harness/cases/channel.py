@@ -9,7 +9,10 @@
 
 Metrics at each ``times`` entry: the relative L2 error of u_x over the fluid
 particles against the series at their own y, and the centre-line velocity
-(fluid particles within dx of y = 0.5).
+(the mean u of the fluid particles within dx of y = 0.5, against the exact
+value at 0.5).  On disordered (shifted) particles that window's mean y is off
+0.5 by about 0.58 dx / sqrt(N); in Couette, whose profile is linear, this
+biases the centre-line error by about 1e-3, so read it with the L2 error.
 """
 from __future__ import annotations
 
