@@ -4,7 +4,7 @@ import pytest
 
 from harness import operators as op
 from harness import particles
-from harness.cases.cavity import cavity_layout, wall_geometry
+from harness.cases.cavity import CYLINDER, cavity_layout, wall_geometry
 from harness.isph import FlowState, Solver, SolverConfig, mirror, walls
 from harness.kernels import kernel_constants, support_radius
 from harness.neighbours import find_neighbours
@@ -41,14 +41,31 @@ def linear_field(pos):
     return np.stack([0.3 + 2.0 * y, -0.5 + 0.7 * y], 1) if pos.shape[1] == 2 else None
 
 
-def ghosts(pos, wall, dx, geometry, field, period=None):
-    """Mirror ghosts for wall particles whose velocity is ``field`` at their foot point
-    and fluid velocity ``field``; returns (ghost velocities, field at the particles)."""
+def box_foot(pos, lo, hi, axes):
+    """The nearest point of the box faces on ``axes`` (edges and corners included),
+    computed without the mirror code: clip each coordinate to [lo, hi]."""
+    foot = pos.copy()
+    for a in axes:
+        foot[:, a] = np.clip(pos[:, a], lo[a], hi[a])
+    return foot
+
+
+def circle_foot(pos, centre, radius):
+    d = pos - np.asarray(centre)
+    return np.asarray(centre) + d * (radius / np.linalg.norm(d, axis=1))[:, None]
+
+
+def ghosts(pos, wall, dx, geometry, field, foot, period=None):
+    """Mirror ghosts with the fluid at ``field`` and each wall particle at the field's
+    value on the wall, at its foot point ``foot`` (found independently of the mirror
+    code).  Returns (velocities with ghosts, field at the particles)."""
     h = 1.3 * dx
     kc = kernel_constants(0, h, pos.shape[1])
     m = mirror.mirror_points(pos[wall], geometry)
+    # the mirror point is the wall particle reflected through its foot point
+    assert np.abs(0.5 * (pos[wall] + m) - foot).max() < 1e-12
     vel = field(pos)
-    vel[wall] = field(0.5 * (pos[wall] + m))
+    vel[wall] = field(foot)
     out = mirror.ghost_velocity(pos, vel, wall, m, dx ** pos.shape[1], h, kc, period=period)
     return out, field(pos), vel
 
@@ -59,7 +76,8 @@ def test_mirror_ghosts_continue_a_linear_profile_exactly(amplitude):
     on the lattice and on disordered fluid; Adami's ghosts do not (the reason for
     the option: their profile folds back beyond the first row)."""
     pos, wall, dx = channel(20, amplitude)
-    out, exact, vel = ghosts(pos, wall, dx, CHANNEL, linear_field, period=(1.0, 0.0))
+    foot = box_foot(pos[wall], (0.0, 0.0), (1.0, 1.0), axes=(1,))
+    out, exact, vel = ghosts(pos, wall, dx, CHANNEL, linear_field, foot, period=(1.0, 0.0))
     assert np.abs(out - exact).max() < 1e-10
     assert np.array_equal(out[~wall], exact[~wall])
     # Adami for u_x = 0.3 + 2 y at the second row, depth 1.5 dx: the linear value is
@@ -83,12 +101,16 @@ def test_mirror_ghosts_in_the_cavity_with_cylinder_corners_included():
         x, y = p[:, 0], p[:, 1]
         return np.stack([1.0 + 2.0 * x - 3.0 * y, 0.5 - x + 4.0 * y], 1)
 
-    out, exact, m = ghosts(pos, wall, 1.0 / n, wall_geometry(True), field)
-    # the cylinder's ghosts are exact only for a field linear across the surface, and
-    # the mirror of a deep cylinder particle reaches at most 4.5 dx into the fluid
+    w = pos[wall]
+    centre, radius = CYLINDER[:2], CYLINDER[2]
+    solid = np.hypot(w[:, 0] - centre[0], w[:, 1] - centre[1]) < radius
+    foot = box_foot(w, (0.0, 0.0), (1.0, 1.0), axes=(0, 1))
+    foot[solid] = circle_foot(w[solid], centre, radius)
+    out, exact, _ = ghosts(pos, wall, 1.0 / n, wall_geometry(True), field, foot)
+    # every wall particle's mirror point, the deepest cylinder ones (4.5 dx) and the
+    # corners (through the corner point) included, has fluid in reach
     assert np.abs(out - exact).max() < 1e-9
-    corner = wall & (pos[:, 0] < 0) & (pos[:, 1] > 1)
-    assert corner.sum() == 16
+    assert (wall & (pos[:, 0] < 0) & (pos[:, 1] > 1)).sum() == 16   # corners are there
 
 
 def test_mirror_ghosts_in_3d():
@@ -97,13 +119,18 @@ def test_mirror_ghosts_in_3d():
     pos, inside = particles.lattice(n, 3, pad=3)
     wall = ~inside
     pos[inside] = particles.perturb(pos[inside], dx, 0.4, seed=5)
-    geometry = (mirror.BoxWalls(lo=(0.0,) * 3, hi=(1.0,) * 3, axes=(0, 1, 2)),)
+    geometry = (mirror.BoxWalls(lo=(0.0,) * 3, hi=(1.0,) * 3),)
 
     def field(p):
         return p @ np.array([[1.0, 0.5, -2.0], [0.0, 3.0, 1.0], [2.0, -1.0, 0.5]]) + 0.25
 
-    out, exact, _ = ghosts(pos, wall, dx, geometry, field)
+    foot = box_foot(pos[wall], (0.0,) * 3, (1.0,) * 3, axes=(0, 1, 2))
+    out, exact, _ = ghosts(pos, wall, dx, geometry, field, foot)
     assert np.abs(out - exact).max() < 1e-9
+    # the default axes are every axis: an edge particle is reflected on both
+    m = mirror.mirror_points(np.array([[-0.05, 0.5, -0.05]]),
+                             (mirror.BoxWalls(lo=(0.0,) * 3, hi=(1.0,) * 3),))
+    assert np.allclose(m, [[0.05, 0.5, 0.05]])
 
 
 @pytest.mark.parametrize("amplitude", [0.0, 0.5])
@@ -162,5 +189,43 @@ def test_mls_falls_back_to_the_shepard_mean_where_the_fit_is_degenerate():
     from harness.isph.probes import shepard
     want = shepard(pos, vals, fluid, point, dx * dx, h)
     assert np.allclose(got, want, rtol=1e-12)
-    # off the line the linear fit along it is still exact: u_x = x at x = 0.5
-    assert got[0, 0] == pytest.approx(0.5, rel=1e-9)
+    assert np.isfinite(got).all()
+
+
+def test_mirror_ghosts_use_the_periodic_minimum_image():
+    """The channel moved by 0.37 along its periodic axis (mod 1) gets the same ghosts,
+    for a field that is not linear in x: the mirror points near x = 0 and x = 1 see
+    their neighbours across the periodic edge (without the period they would differ
+    by about 0.03)."""
+    pos, wall, dx = channel(20, 0.3)
+    h = 1.3 * dx
+    kc = kernel_constants(0, h, 2)
+
+    def field(p):
+        return np.stack([np.sin(2 * np.pi * p[:, 0]) + p[:, 1],
+                         np.cos(2 * np.pi * p[:, 0]) * p[:, 1]], 1)
+
+    def run(p, shift):
+        q = p.copy()
+        q[:, 0] = np.mod(q[:, 0] + shift, 1.0)
+        vel = field(p)                  # the same values, carried with the particles
+        vel[wall] = 0.0
+        m = mirror.mirror_points(q[wall], CHANNEL)
+        return mirror.ghost_velocity(q, vel, wall, m, dx * dx, h, kc, period=(1.0, 0.0))
+
+    a, b = run(pos, 0.0), run(pos, 0.37)
+    assert np.abs(a - b).max() < 1e-10
+
+
+def test_cases_check_the_new_fields():
+    from harness.cases.channel import CouetteCase
+    from harness.cases.taylor_green import TaylorGreenCase
+    from harness.cases.base import CaseError
+
+    with pytest.raises(CaseError, match="wall_ghost.*no effect"):
+        TaylorGreenCase(model="VISC-03", n=20, wall_ghost="mirror")
+    with pytest.raises(CaseError, match="wall_ghost"):
+        CouetteCase(model="VISC-03", n=20, wall_ghost="morris")
+    with pytest.raises(CaseError, match="divergence"):
+        CouetteCase(model="VISC-03", n=20, divergence="exact")
+    TaylorGreenCase(model="VISC-03", n=20, divergence="corrected")   # meaningful: the PPE

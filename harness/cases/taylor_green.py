@@ -40,6 +40,10 @@ class TaylorGreenCase(ISPHCase):
         super().__post_init__()
         require(self.re > 0, "re", self.re, "must be > 0")
         require(0 <= self.amplitude <= 1, "amplitude", self.amplitude, "must lie in [0, 1]")
+        # a periodic box has no walls: another value would be a new case id for the
+        # same run
+        require(self.wall_ghost == "adami", "wall_ghost", self.wall_ghost,
+                "has no effect in the periodic Taylor-Green box (no walls)")
 
     def label(self) -> str:
         dis = f"-a{self.amplitude:g}" if self.amplitude else ""

@@ -18,8 +18,9 @@ over the fluid particles j within the kernel support of m, and the ghost is
 u_g = 2 u_w - u(m) (Marrone et al. 2011, Comput. Methods Appl. Mech. Engrg.
 200:1526, interpolate the fluid at the mirror points of their fixed ghost
 particles by MLS).
-The wall velocity u_w of a wall particle is taken as the wall's velocity at
-the foot point (m + w) / 2.  For a field linear on both sides of the wall the
+The wall velocity u_w is the wall particle's prescribed velocity, which is
+the wall's velocity at the foot point (m + w) / 2 where, as in every case
+here, each wall moves (or rests) as a whole.  For a field linear on both sides of the wall the
 ghost is then that field at w, to round-off (tests/test_isph_mirror.py).  It
 is an odd continuation about the wall value, so a profile's curvature at the
 wall flips sign, as with Adami's ghosts.
@@ -40,26 +41,30 @@ from ..operators import _sep
 
 #: the fit is degenerate (fluid neighbours on a line, or a single one) where the
 #: determinant of M scaled to a unit diagonal falls below this; the Shepard mean
-#: of the same neighbours is used there
-DEGENERATE = 1e-8
+#: of the same neighbours is used there.  Collinear neighbours give about 1e-16;
+#: the smallest values met in the cases are 0.61 (disordered channel, n = 20) and
+#: 0.26 (cavity with cylinder, n = 40), so 1e-3 leaves both sides a wide margin
+DEGENERATE = 1e-3
 
 
 @dataclass(frozen=True)
 class BoxWalls:
-    """Walls on the faces lo[a], hi[a] of a box along the axes in ``axes``.
+    """Walls on the faces lo[a], hi[a] of a box along the axes in ``axes``
+    (None: every axis of the positions).
 
     A wall particle outside the box on an axis is reflected across that face;
-    outside on two axes (a corner), across both, i.e. through the corner.
+    outside on two axes (an edge or corner), across both, i.e. through it.
     """
 
     lo: tuple
     hi: tuple
-    axes: tuple = (0, 1)
+    axes: tuple | None = None
 
     def reflect(self, pos):
         m = pos.copy()
         owned = np.zeros(len(pos), dtype=bool)
-        for a in self.axes:
+        axes = range(pos.shape[1]) if self.axes is None else self.axes
+        for a in axes:
             below, above = pos[:, a] < self.lo[a], pos[:, a] > self.hi[a]
             m[below, a] = 2.0 * self.lo[a] - pos[below, a]
             m[above, a] = 2.0 * self.hi[a] - pos[above, a]
@@ -69,7 +74,8 @@ class BoxWalls:
 
 @dataclass(frozen=True)
 class CircleWall:
-    """A solid disc: a particle at radius r < R is reflected to 2R - r on its ray."""
+    """A solid disc (in 3D with a 2D centre: a cylinder along z): a particle at
+    radius r < R is reflected to 2R - r on its ray."""
 
     centre: tuple
     radius: float
@@ -135,7 +141,7 @@ def _mls_linear(allpos, vals, fluid, vol, kc, n_part, indptr, indices, per, out)
             for c in range(k):
                 out[t, c] = np.nan
             continue
-        # scale-free test: det of D M D with D = diag(M)^(-1/2), which lies in (0, 1]
+        # scale-free test: det of D M D with D = diag(M)^(-1/2), which lies in [0, 1]
         scale = np.empty(d + 1)
         scale[0] = 1.0 / np.sqrt(sw)
         for a in range(1, d + 1):

@@ -126,6 +126,8 @@ class Solver:
         self.fluid = state.fluid
         self._mirror = None
         if config.wall_ghost == "mirror" and state.is_wall.any():
+            if hasattr(wall_geometry, "reflect"):   # one wall, not a sequence of them
+                wall_geometry = (wall_geometry,)
             if not wall_geometry:
                 raise ValueError("wall_ghost = 'mirror' needs the wall geometry "
                                  "(Solver(..., wall_geometry=[...]))")
