@@ -79,21 +79,13 @@ class SolverConfig:
                 raise ValueError(f"{name} must be > 0, got {getattr(self, name)!r}")
         if self.pressure_gradient not in ("corrected", "symmetric"):
             raise ValueError("pressure_gradient must be 'corrected' or 'symmetric'")
-        if self.alpha_scaling not in ALPHA_SCALINGS:
-            raise ValueError(f"alpha_scaling must be one of {', '.join(ALPHA_SCALINGS)}, "
-                             f"got {self.alpha_scaling!r}")
-        if self.ppe_amg not in AMG_METHODS:
-            raise ValueError(f"ppe_amg must be one of {', '.join(AMG_METHODS)}, "
-                             f"got {self.ppe_amg!r}")
-        if self.shift_carry not in CARRY_ORDERS:
-            raise ValueError(f"shift_carry must be one of {CARRY_ORDERS}, "
-                             f"got {self.shift_carry!r}")
-        if self.wall_ghost not in WALL_GHOSTS:
-            raise ValueError(f"wall_ghost must be one of {', '.join(WALL_GHOSTS)}, "
-                             f"got {self.wall_ghost!r}")
-        if self.divergence not in DIVERGENCES:
-            raise ValueError(f"divergence must be one of {', '.join(DIVERGENCES)}, "
-                             f"got {self.divergence!r}")
+        for name, allowed in (("alpha_scaling", ALPHA_SCALINGS), ("ppe_amg", AMG_METHODS),
+                              ("shift_carry", CARRY_ORDERS), ("wall_ghost", WALL_GHOSTS),
+                              ("divergence", DIVERGENCES)):
+            value = getattr(self, name)
+            if value not in allowed:
+                raise ValueError(f"{name} must be one of {', '.join(map(str, allowed))}, "
+                                 f"got {value!r}")
         if not 0.0 <= self.alpha <= 1.0:
             raise ValueError(f"alpha must lie in [0, 1], got {self.alpha}")
 

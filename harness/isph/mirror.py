@@ -35,9 +35,9 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit, prange
 
-from ..kernels import eval_c, support_radius
-from ..neighbours import find_neighbours
+from ..kernels import eval_c
 from ..operators import _sep
+from .probes import with_points
 
 #: the fit is degenerate (fluid neighbours on a line, or a single one) where the
 #: determinant of M scaled to a unit diagonal falls below this; the Shepard mean
@@ -164,12 +164,7 @@ def mls_at(pos, values, fluid, points, volume, h, kc, kernel="cubic", period=Non
     fluid particle is within the kernel support)."""
     n = len(pos)
     vals = np.ascontiguousarray(np.asarray(values, dtype=float).reshape(n, -1))
-    allpos = np.concatenate([pos, points])
-    targets = np.zeros(len(allpos), dtype=bool)
-    targets[n:] = True
-    nb = find_neighbours(allpos, support_radius(kernel, h), targets, period=period)
-    per = np.zeros(pos.shape[1]) if nb.period is None else np.ascontiguousarray(nb.period)
-    vol = np.concatenate([np.broadcast_to(volume, (n,)), np.zeros(len(points))])
+    allpos, vol, nb, per = with_points(pos, points, volume, h, kernel, period)
     out = np.empty((len(points), vals.shape[1]))
     _mls_linear(allpos, vals, np.asarray(fluid, dtype=bool), vol, kc, n, nb.indptr,
                 nb.indices, per, out)

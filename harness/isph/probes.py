@@ -34,6 +34,23 @@ def _shepard(pos, vals, use, vol, kc, n_part, indptr, indices, per, out):
             out[t, c] = out[t, c] / sw if sw > 0.0 else np.nan
 
 
+def with_points(pos, points, volume, h, kernel="cubic", period=None):
+    """The particles with ``points`` appended, and the neighbours of the points.
+
+    Returns (allpos, vol, nb, per): positions (particles first), volumes (0 for
+    the points), neighbour rows for the points only (rows n...), and the period
+    per axis (0 = open) for :func:`harness.operators._sep`.
+    """
+    n = len(pos)
+    allpos = np.concatenate([pos, points])
+    targets = np.zeros(len(allpos), dtype=bool)
+    targets[n:] = True
+    nb = find_neighbours(allpos, support_radius(kernel, h), targets, period=period)
+    per = np.zeros(pos.shape[1]) if nb.period is None else np.ascontiguousarray(nb.period)
+    vol = np.concatenate([np.broadcast_to(volume, (n,)), np.zeros(len(points))])
+    return allpos, vol, nb, per
+
+
 def shepard(pos, values, use, points, volume, h, kernel="cubic", period=None):
     """sum_j V_j f_j W(x - r_j) / sum_j V_j W(x - r_j) over particles with ``use``.
 
@@ -43,12 +60,7 @@ def shepard(pos, values, use, points, volume, h, kernel="cubic", period=None):
     vals = np.asarray(values, dtype=float)
     scalar = vals.ndim == 1
     vals = np.ascontiguousarray(vals.reshape(n, -1))
-    allpos = np.concatenate([pos, points])
-    targets = np.zeros(len(allpos), dtype=bool)
-    targets[n:] = True
-    nb = find_neighbours(allpos, support_radius(kernel, h), targets, period=period)
-    per = np.zeros(pos.shape[1]) if nb.period is None else nb.period
-    vol = np.concatenate([np.broadcast_to(volume, (n,)), np.zeros(len(points))])
+    allpos, vol, nb, per = with_points(pos, points, volume, h, kernel, period)
     out = np.empty((len(points), vals.shape[1]))
     kc = kernel_constants(kernel_id(kernel), h, pos.shape[1])
     _shepard(allpos, vals, np.asarray(use, dtype=bool), vol, kc, n, nb.indptr, nb.indices,
