@@ -18,12 +18,13 @@ over the fluid particles j within the kernel support of m, and the ghost is
 u_g = 2 u_w - u(m) (Marrone et al. 2011, Comput. Methods Appl. Mech. Engrg.
 200:1526, interpolate the fluid at the mirror points of their fixed ghost
 particles by MLS).
-The wall velocity u_w is the wall particle's prescribed velocity, which is
-the wall's velocity at the foot point (m + w) / 2 where, as in every case
-here, each wall moves (or rests) as a whole.  For a field linear on both sides of the wall the
-ghost is then that field at w, to round-off (tests/test_isph_mirror.py).  It
-is an odd continuation about the wall value, so a profile's curvature at the
-wall flips sign, as with Adami's ghosts.
+
+The wall velocity u_w is the wall particle's prescribed velocity.  That is
+the wall's velocity at the foot point (m + w) / 2 wherever, as in every case
+here, each wall moves (or rests) as a whole.  For a field linear on both
+sides of the wall the ghost is then that field at w, to round-off
+(tests/test_isph_mirror.py).  It is an odd continuation about the wall value,
+so a profile's curvature at the wall flips sign, as with Adami's ghosts.
 
 The geometry comes from the case: a list of :class:`BoxWalls` and
 :class:`CircleWall` that each reflect the wall particles they own.
