@@ -61,14 +61,13 @@ def test_ppe_matrix_is_minus_the_visc01_laplacian():
     assert abs(a - a.T).max() < 1e-12 * abs(a).max()  # symmetric: CG applies
 
 
-def channel(n=20, layers=4):
-    """Fluid on [0,1) x (0,1) periodic in x, wall layers below y = 0 and above y = 1."""
-    dx = 1.0 / n
-    pos, inside = particles.lattice(n, 2, pad=layers)
-    keep = (pos[:, 0] > 0) & (pos[:, 0] < 1)
-    pos = pos[keep]
-    wall = (pos[:, 1] < 0) | (pos[:, 1] > 1)
-    return pos, wall, dx
+def channel(n=20):
+    """The channel cases' layout: fluid on [0,1) x (0,1) periodic in x, wall layers
+    below y = 0 and above y = 1."""
+    from harness.cases.channel import channel_layout
+
+    pos, wall = channel_layout(n)
+    return pos, wall, 1.0 / n
 
 
 def test_ghost_velocity_no_slip():

@@ -5,17 +5,17 @@ import pytest
 from harness import operators as op
 from harness import particles
 from harness.cases.cavity import CYLINDER, cavity_layout, wall_geometry
+from harness.cases.channel import channel_layout
 from harness.isph import FlowState, Solver, SolverConfig, mirror, walls
 from harness.kernels import kernel_constants, support_radius
 from harness.neighbours import find_neighbours
 
 
-def channel(n, amplitude=0.0, layers=4):
-    """Fluid on [0,1) x (0,1), periodic in x, ``layers`` wall rows below and above."""
+def channel(n, amplitude=0.0):
+    """The channel cases' layout (periodic in x, wall rows below y = 0 and above
+    y = 1), its fluid moved by ``amplitude`` dx."""
     dx = 1.0 / n
-    pos, _ = particles.lattice(n, 2, pad=layers)
-    pos = pos[(pos[:, 0] > 0) & (pos[:, 0] < 1)]
-    wall = (pos[:, 1] < 0) | (pos[:, 1] > 1)
+    pos, wall = channel_layout(n)
     pos[~wall] = particles.perturb(pos[~wall], dx, amplitude, seed=3)
     return pos, wall, dx
 
