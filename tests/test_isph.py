@@ -23,8 +23,8 @@ def project(pos, dx, h, nb, u, source, corrected=False):
     wall = np.zeros(len(pos), dtype=bool)
     div = op.divergence(pos, u, vol, h, neighbours=nb, corrected=corrected)
     kc = kernel_constants(kernel_id("cubic"), h, 2)
-    a, wall_term, rows = ppe.assemble(pos, vol, wall, kc, (0.01 * h) ** 2, nb, nb.period,
-                                      np.zeros(len(pos)))
+    a, coupling, rows = ppe.assemble(pos, vol, wall, kc, (0.01 * h) ** 2, nb, nb.period)
+    wall_term = ppe.wall_term(coupling, np.zeros(len(pos)))
     dt = 1e-3
     b = source(1.0, 0.01, dt, np.ones(len(pos)), div)
     p, ok = ppe.PressureSolver().solve(a, -b + wall_term, np.zeros(len(pos)), 0, singular=True)
@@ -54,7 +54,7 @@ def test_ppe_matrix_is_minus_the_visc01_laplacian():
     vol = np.full(len(pos), dx * dx)
     kc = kernel_constants(kernel_id("cubic"), h, 2)
     a, _, _ = ppe.assemble(pos, vol, np.zeros(len(pos), bool), kc, (0.01 * h) ** 2, nb,
-                           nb.period, np.zeros(len(pos)))
+                           nb.period)
     p = np.sin(2 * np.pi * pos[:, 0]) * np.cos(4 * np.pi * pos[:, 1])
     lap = op.laplacian("VISC-01", pos, p, vol, h, neighbours=nb)
     assert np.abs(a @ p + lap).max() < 1e-12 * np.abs(lap).max()
@@ -418,9 +418,9 @@ def test_both_amg_preconditioners_solve_the_wall_bounded_ppe_to_its_tolerance():
     captured = {}
     solve = s.pressure_solver.solve
 
-    def capture(a, rhs, x0, step, singular=False):
+    def capture(a, rhs, x0, step, singular=False, same_matrix=False):
         captured.update(a=a, rhs=rhs)
-        return solve(a, rhs, x0, step, singular)
+        return solve(a, rhs, x0, step, singular, same_matrix)
 
     s.pressure_solver.solve = capture
     for _ in range(5):

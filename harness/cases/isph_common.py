@@ -35,6 +35,9 @@ class ISPHCase:
     shift_carry: int = id_neutral(1)  # order of the shifting's velocity carry (1 or 2)
     wall_ghost: str = id_neutral("adami")  # no-slip ghost velocity: "adami" or "mirror"
     divergence: str = id_neutral("plain")  # div u* in the PPE source: "plain" or "corrected"
+    # extra PPE solves per step with the wall pressures extrapolated from the last one
+    # (0: Adami's wall pressures lag one solve, the default)
+    wall_pressure_sweeps: int = id_neutral(0)
 
     def __post_init__(self):
         validate_common(self)
@@ -60,6 +63,9 @@ def validate_common(case):
     require(case.wall_ghost in WALL_GHOSTS, "wall_ghost", case.wall_ghost,
             "'adami' (Shepard mean around the wall particle) or 'mirror' (linear MLS at "
             "its mirror point)")
+    require(isinstance(case.wall_pressure_sweeps, int) and case.wall_pressure_sweeps >= 0,
+            "wall_pressure_sweeps", case.wall_pressure_sweeps,
+            "extra PPE solves per step: an integer >= 0 (0: wall pressures lag one solve)")
     require(case.divergence in DIVERGENCES, "divergence", case.divergence,
             "'plain' (Eq. 4) or 'corrected' (trace of the corrected gradient)")
 
@@ -70,7 +76,8 @@ def config_for(case, *, nu, u_ref, gravity=(0.0, 0.0), period=()):
                         gravity=gravity, period=period, shifting=case.shift_a > 0,
                         shift_a=case.shift_a or 1.0, alpha_scaling=case.alpha_scaling,
                         shift_carry=case.shift_carry, wall_ghost=case.wall_ghost,
-                        divergence=case.divergence)
+                        divergence=case.divergence,
+                        wall_pressure_sweeps=case.wall_pressure_sweeps)
 
 
 def run_solver(case, cfg, state, *, domain=None, t_end=None, stops=(), on_stop=None,

@@ -44,6 +44,9 @@ class TaylorGreenCase(ISPHCase):
         # same run
         require(self.wall_ghost == "adami", "wall_ghost", self.wall_ghost,
                 "has no effect in the periodic Taylor-Green box (no walls)")
+        require(self.wall_pressure_sweeps == 0, "wall_pressure_sweeps",
+                self.wall_pressure_sweeps,
+                "has no effect in the periodic Taylor-Green box (no walls)")
 
     def label(self) -> str:
         dis = f"-a{self.amplitude:g}" if self.amplitude else ""

@@ -39,7 +39,11 @@ class SolverConfig:
     ``divergence``: div u* in the PPE source (Eq. 13), "plain" (Eq. 4) or
     "corrected" (trace of the corrected gradient, exact for linear fields; see
     :func:`harness.operators.divergence`).  The ``max_div`` series is Eq. 4's
-    either way, so that runs compare.
+    either way, so that runs compare.  ``wall_pressure_sweeps``: extra PPE
+    solves per step, each with the wall pressures extrapolated (Adami) from the
+    solve before it; 0 (the default) leaves them one solve behind.  With
+    sweeps the pressure is shifted to zero fluid mean after every step (see
+    :class:`.solver.Solver`).
     """
 
     model: str
@@ -68,6 +72,7 @@ class SolverConfig:
     skin: float = 0.2
     wall_ghost: str = "adami"
     divergence: str = "plain"
+    wall_pressure_sweeps: int = 0
     period: tuple = field(default_factory=tuple)
 
     def __post_init__(self):
@@ -86,6 +91,9 @@ class SolverConfig:
             if value not in allowed:
                 raise ValueError(f"{name} must be one of {', '.join(map(str, allowed))}, "
                                  f"got {value!r}")
+        if not (isinstance(self.wall_pressure_sweeps, int) and self.wall_pressure_sweeps >= 0):
+            raise ValueError("wall_pressure_sweeps must be an integer >= 0, got "
+                             f"{self.wall_pressure_sweeps!r}")
         if not 0.0 <= self.alpha <= 1.0:
             raise ValueError(f"alpha must lie in [0, 1], got {self.alpha}")
 

@@ -35,25 +35,29 @@ from ..operators import _sep, pair_weight
 
 
 @njit(parallel=True, cache=True)
-def _count(is_wall, rows, indptr, indices, counts):
+def _count(is_wall, rows, indptr, indices, counts, wall_counts):
     for t in prange(rows.size):
         i = rows[t]
         c = 1
+        cw = 0
         for p in range(indptr[i], indptr[i + 1]):
-            if not is_wall[indices[p]]:
+            if is_wall[indices[p]]:
+                cw += 1
+            else:
                 c += 1
         counts[t] = c
+        wall_counts[t] = cw
 
 
 @njit(parallel=True, cache=True)
-def _fill(pos, vol, is_wall, unknown, rows, kc, eta2, indptr, indices, per, p_wall,
-          rowptr, data, cols, rhs_wall):
+def _fill(pos, vol, is_wall, unknown, rows, kc, eta2, indptr, indices, per,
+          rowptr, data, cols, wall_rowptr, wall_data, wall_cols):
     d = pos.shape[1]
     for t in prange(rows.size):
         i = rows[t]
         k = rowptr[t] + 1
+        kw = wall_rowptr[t]
         diag = 0.0
-        acc = 0.0
         for p in range(indptr[i], indptr[i + 1]):
             j = indices[p]
             r2 = 0.0
@@ -63,35 +67,48 @@ def _fill(pos, vol, is_wall, unknown, rows, kc, eta2, indptr, indices, per, p_wa
             c = 2.0 * pair_weight(kc, r2, vol[j], eta2)
             diag -= c
             if is_wall[j]:
-                acc += c * p_wall[j]
+                wall_data[kw] = c
+                wall_cols[kw] = j
+                kw += 1
             else:
                 data[k] = c
                 cols[k] = unknown[j]
                 k += 1
         data[rowptr[t]] = diag
         cols[rowptr[t]] = t
-        rhs_wall[t] = acc
 
 
-def assemble(pos, vol, is_wall, kc, eta2, nb, per, pressure):
-    """A (fluid x fluid, CSR) and the wall term of the right-hand side.
+def assemble(pos, vol, is_wall, kc, eta2, nb, per):
+    """A (fluid x fluid, CSR), the fluid-wall coupling W (fluid x all particles,
+    CSR, wall columns only) and the fluid particles' indices.
 
-    A P_f = -b - wall_term reproduces  L_i(P) = b_i,  L the VISC-01 sum.
+    A P_f = -b + W P reproduces  L_i(P) = b_i,  L the VISC-01 sum, for the wall
+    pressures held in P (the right-hand side's wall term is ``wall_term(W, P)``).
     """
     rows = np.flatnonzero(~is_wall).astype(np.int64)
     unknown = np.full(len(pos), -1, dtype=np.int64)
     unknown[rows] = np.arange(rows.size)
     counts = np.empty(rows.size, dtype=np.int64)
-    _count(is_wall, rows, nb.indptr, nb.indices, counts)
+    wall_counts = np.empty(rows.size, dtype=np.int64)
+    _count(is_wall, rows, nb.indptr, nb.indices, counts, wall_counts)
     rowptr = np.zeros(rows.size + 1, dtype=np.int64)
     np.cumsum(counts, out=rowptr[1:])
+    wall_rowptr = np.zeros(rows.size + 1, dtype=np.int64)
+    np.cumsum(wall_counts, out=wall_rowptr[1:])
     data = np.empty(rowptr[-1])
     cols = np.empty(rowptr[-1], dtype=np.int64)
-    wall_term = np.empty(rows.size)
+    wall_data = np.empty(wall_rowptr[-1])
+    wall_cols = np.empty(wall_rowptr[-1], dtype=np.int64)
     _fill(pos, vol, is_wall, unknown, rows, kc, eta2, nb.indptr, nb.indices, per,
-          pressure, rowptr, data, cols, wall_term)
+          rowptr, data, cols, wall_rowptr, wall_data, wall_cols)
     a = sp.csr_matrix((data, cols, rowptr), shape=(rows.size, rows.size))
-    return a, -wall_term, rows
+    coupling = sp.csr_matrix((wall_data, wall_cols, wall_rowptr), shape=(rows.size, len(pos)))
+    return a, coupling, rows
+
+
+def wall_term(coupling, pressure):
+    """The wall pressures' part of the PPE right-hand side: -sum_w c_iw P_w."""
+    return -(coupling @ pressure)
 
 
 def source(rho, alpha, dt, density_ratio, div_u):
@@ -147,7 +164,9 @@ class PressureSolver:
         self.last_residual = 0.0
         self.last_reason = ""
 
-    def solve(self, a, rhs, x0, step, singular=False):
+    def solve(self, a, rhs, x0, step, singular=False, same_matrix=False):
+        """CG for a x = rhs from x0; ``same_matrix``: ``a`` is the matrix of the
+        last call (another right-hand side), so its hierarchy is kept."""
         self.last_reason = ""
         empty = int((a.diagonal() <= 0).sum())
         if empty:
@@ -162,7 +181,7 @@ class PressureSolver:
             precond = sp.diags(1.0 / a.diagonal())
         else:
             if (self._ml is None or self._size != a.shape[0]
-                    or step % self.rebuild_every == 0):
+                    or (step % self.rebuild_every == 0 and not same_matrix)):
                 self._ml = _amg_hierarchy(a, self.amg)
                 self._size = a.shape[0]
             precond = self._ml.aspreconditioner(cycle="V")

@@ -11,7 +11,8 @@ One step, from (r_n, u_n, p_n):
    t = 0) and div u* (Eq. 4, or the corrected divergence; walls at their
    prescribed velocity);
 4. PPE (Eqs. 13-14, consistent signs, see :mod:`.ppe`) for the fluid
-   pressure; wall pressures updated from it;
+   pressure; wall pressures updated from it (with ``wall_pressure_sweeps``,
+   that many more solves, each with the wall pressures of the last);
 5. correction (Eqs. 10-11): u_{n+1} = u* - dt grad p / rho at r*;
 6. position update (Eq. 12): r_{n+1} = r_n + dt (u_n + u_{n+1}) / 2;
 7. shifting (Lind et al. 2012) at r_{n+1}, if enabled.
@@ -220,24 +221,33 @@ class Solver:
         div = operators.divergence(r_star, u_star, self.volume, h, kernel=kernel,
                                    neighbours=nb_s, targets=fluid,
                                    corrected=cfg.divergence == "corrected")
-        a, wall_term, rows = ppe.assemble(r_star, self.volume, st.is_wall, self.kc,
-                                          cfg.eta**2, nb_s, self._per(nb_s), pressure)
+        a, coupling, rows = ppe.assemble(r_star, self.volume, st.is_wall, self.kc,
+                                         cfg.eta**2, nb_s, self._per(nb_s))
         b = ppe.source(cfg.rho, self.alpha, dt, ratio[rows], div[rows])
         tm["ppe_assembly"] += time.perf_counter() - t0
 
-        t0 = time.perf_counter()
-        p_f, ok = self.pressure_solver.solve(a, -b + wall_term, pressure[rows], st.step,
-                                             singular=not st.is_wall.any())
-        tm["ppe_solve"] += time.perf_counter() - t0
-        if not ok or not np.isfinite(p_f).all():
-            ps = self.pressure_solver
-            why = f": {ps.last_reason}" if ps.last_reason else ""
-            raise SolverDiverged(
-                f"PPE did not converge (residual {ps.last_residual:.2e} "
-                f"after {ps.last_iterations} iterations){why}", st.step, st.t)
+        for sweep in range(cfg.wall_pressure_sweeps + 1):
+            if sweep:
+                # extrapolate the wall pressures again from this step's solution, so
+                # the next solve's boundary data no longer lag (same matrix)
+                t0 = time.perf_counter()
+                self._wall_pressure(r_star, pressure, nb_s)
+                tm["ppe_assembly"] += time.perf_counter() - t0
+            wall_term = ppe.wall_term(coupling, pressure)
+            t0 = time.perf_counter()
+            p_f, ok = self.pressure_solver.solve(a, -b + wall_term, pressure[rows], st.step,
+                                                 singular=not st.is_wall.any(),
+                                                 same_matrix=sweep > 0)
+            tm["ppe_solve"] += time.perf_counter() - t0
+            if not ok or not np.isfinite(p_f).all():
+                ps = self.pressure_solver
+                why = f": {ps.last_reason}" if ps.last_reason else ""
+                raise SolverDiverged(
+                    f"PPE did not converge (residual {ps.last_residual:.2e} "
+                    f"after {ps.last_iterations} iterations){why}", st.step, st.t)
+            pressure[rows] = p_f
 
         t0 = time.perf_counter()
-        pressure[rows] = p_f
         self._wall_pressure(r_star, pressure, nb_s)
         if cfg.pressure_gradient == "corrected":
             grad_p = operators.gradient(r_star, pressure, self.volume, h, corrected=True,
@@ -273,6 +283,12 @@ class Solver:
 
         if self.constraint is not None:
             self.reflections += int(self.constraint(r_new, u_new, fluid))
+        if cfg.wall_pressure_sweeps and st.is_wall.any():
+            # no particle holds a Dirichlet value, so the level of P is free; repeated
+            # wall extrapolation lets it drift by the source's mean every sweep.  The
+            # corrected gradient and the PPE solution with shifted wall data move with
+            # it exactly, so pinning the fluid mean to 0 changes nothing else
+            pressure -= pressure[fluid].mean()
         st.pos, st.velocity, st.pressure = r_new, u_new, pressure
         self._nb = nb_n
         st.step += 1

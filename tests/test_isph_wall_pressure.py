@@ -1,0 +1,84 @@
+"""Wall pressures in the PPE: Adami's extrapolation lagging one solve, and the
+``wall_pressure_sweeps`` that remove the lag (SolverConfig, case field)."""
+import numpy as np
+import pytest
+
+from harness import particles
+from harness.cases.base import CaseError
+from harness.cases.hydrostatic import HydrostaticCase
+from harness.cases.isph_common import initial_state
+from harness.cases.taylor_green import TaylorGreenCase
+from harness.isph import Solver, SolverConfig, ppe
+from harness.kernels import kernel_constants, kernel_id, support_radius
+from harness.neighbours import find_neighbours
+
+
+def tank(n):
+    pos, inside = particles.lattice(n, 2, pad=4)
+    return pos, ~inside
+
+
+def one_step_pressure_error(n, sweeps):
+    """max |p - rho g depth| / (rho g H) after one step from p = 0 at rest (g = 1)."""
+    pos, wall = tank(n)
+    cfg = SolverConfig(model="VISC-03", dx=1 / n, nu=0.01, gravity=(0.0, -1.0),
+                       wall_pressure_sweeps=sweeps)
+    s = Solver(cfg, initial_state(pos, np.zeros_like(pos), wall),
+               domain=(np.zeros(2), np.ones(2)))
+    s.step()
+    p, y = s.state.pressure[s.fluid], s.state.pos[s.fluid, 1]
+    return np.abs((p - p.mean()) - (y.mean() - y)).max(), p.mean()
+
+
+def test_sweeps_iterate_towards_the_wall_consistent_pressure():
+    """From p = 0 the first PPE sees wall pressures holding only the gravity term.
+    Each sweep re-extrapolates them from the last solve: a fixed-point iteration
+    whose limit is the hydrostatic pressure, so the error must fall with every
+    sweep (measured 0.43, 0.39, 0.35, 0.27, 0.14 for 0, 1, 2, 4, 8 at n = 20;
+    the smooth mode converges slowly, about 0.9 per sweep)."""
+    errors = []
+    for k in (0, 1, 2, 4, 8):
+        err, mean = one_step_pressure_error(20, k)
+        errors.append(err)
+        if k:
+            assert abs(mean) < 1e-12  # the level is pinned with sweeps
+    assert all(b < a for a, b in zip(errors, errors[1:]))
+    assert errors[-1] < 0.5 * errors[0]
+
+
+def test_one_sweep_lets_the_impulsive_start_find_the_hydrostatic_pressure():
+    """The hydrostatic suite's failing case, in small: from p = 0 with the CFL step
+    the lagged walls leave a transient that is still 1.9 % of rho g H at t = 1
+    (n = 40; 2.7 % at n = 60). One sweep brings it to 0.40 %, the level at which
+    the start at rest holds it (0.28 %): below the quick suite's 0.6 % gate."""
+    lagged = HydrostaticCase(model="VISC-03", n=40, start="impulsive").run()
+    swept = HydrostaticCase(model="VISC-03", n=40, start="impulsive",
+                            wall_pressure_sweeps=1).run()
+    assert lagged["pressure_error_max"] > 0.01
+    assert swept["pressure_error_max"] < 0.006
+
+
+def test_ppe_rows_annihilate_a_constant_with_the_walls():
+    """Why pinning the level changes nothing: A 1 equals the wall term of a
+    constant, row by row, so A (P_f + c) = -b + wall_term(P + c): wall data
+    shifted by c give the fluid solution shifted by c."""
+    n = 16
+    pos, wall = tank(n)
+    h = 1.3 / n
+    nb = find_neighbours(pos, support_radius("cubic", h))
+    vol = np.full(len(pos), 1.0 / n**2)
+    a, coupling, rows = ppe.assemble(pos, vol, wall, kernel_constants(kernel_id("cubic"), h, 2),
+                                     (0.01 * h) ** 2, nb, np.zeros(2))
+    ones = np.ones(len(pos))
+    lhs, rhs = a @ ones[rows], ppe.wall_term(coupling, ones)
+    assert np.abs(lhs - rhs).max() < 1e-10 * np.abs(a.diagonal()).max()
+    assert np.abs(lhs).max() > 1.0  # the rows next to the walls do couple to them
+
+
+def test_bad_sweeps_are_clear_errors():
+    with pytest.raises(ValueError, match="wall_pressure_sweeps must be an integer >= 0"):
+        SolverConfig(model="VISC-01", dx=0.1, nu=0.01, wall_pressure_sweeps=-1)
+    with pytest.raises(CaseError, match="wall_pressure_sweeps"):
+        HydrostaticCase(model="VISC-01", n=20, wall_pressure_sweeps=1.5)
+    with pytest.raises(CaseError, match="no walls"):
+        TaylorGreenCase(model="VISC-01", n=20, wall_pressure_sweeps=1)
