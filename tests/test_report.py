@@ -195,3 +195,21 @@ def test_cavity_verdict_reports_a_partly_finished_finer_resolution():
     assert ("At the finer n = 200 (dx = 0.005) only VISC-01 (0.0022), VISC-02 (0.0100) "
             "have finished; VISC-03, VISC-04 not yet, so the models are not ranked there."
             in text)
+
+
+def test_a_setting_fixed_at_each_resolution_is_part_of_the_series_not_a_variant():
+    """The cylinder campaign runs dx = 0.005 alone with a wall-pressure sweep: that
+    must not split Figure 14's series into a 4-point and a 1-point line, while a
+    block beside the default at the same n (cavity_re100's mirror ghosts) must."""
+    import pandas as pd
+
+    from harness.report.cavity import _fixed_per_n, _series_note
+
+    series = pd.DataFrame({"n": [40, 40, 100, 200, 200],
+                           "wall_pressure_sweeps": [0, 0, 0, 1, 1]})
+    assert _fixed_per_n(series, "wall_pressure_sweeps")
+    assert _series_note(series, ["wall_pressure_sweeps"]).endswith(
+        "wall_pressure_sweeps = 0 at n = 40, 100; 1 at n = 200.")
+    beside = pd.DataFrame({"n": [50, 50, 100, 100],
+                           "wall_ghost": ["adami", "mirror", "adami", "mirror"]})
+    assert not _fixed_per_n(beside, "wall_ghost")

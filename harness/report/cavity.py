@@ -454,7 +454,27 @@ def _spread_section(df):
     return {"id": "spread", "title": "Reproducibility: spread over seeds", "blocks": [block]}
 
 
-def _flow_section(g, cylinder, re, out_dir, failed=(), extra=None):
+def _fixed_per_n(df, column) -> bool:
+    """True when every resolution's records share one value of ``column``."""
+    return bool((df.groupby("n")[column].agg(lambda v: v.map(repr).nunique()) == 1).all())
+
+
+def _series_note(g, columns) -> str:
+    """'wall_pressure_sweeps = 1 at n = 200, 0 at n = 40, 50, ...' for each column."""
+    parts = []
+    for c in columns:
+        by_value = {}
+        for n, v in g.groupby("n")[c].first().items():
+            by_value.setdefault(v, []).append(str(int(n)))
+        parts.append(f"{c} = " + "; ".join(f"{v:g} at n = {', '.join(ns)}"
+                                           if isinstance(v, (int, float)) else
+                                           f"{v} at n = {', '.join(ns)}"
+                                           for v, ns in by_value.items()))
+    return ("Settings that change along the resolution series (one value per n, so not "
+            "a variant to compare at one n): " + ". ".join(parts) + ".")
+
+
+def _flow_section(g, cylinder, re, out_dir, failed=(), extra=None, series_settings=()):
     name = ("Cavity with a cylinder" if cylinder else "Lid-driven cavity") + f", Re = {re:g}"
     for k, v in (extra or {}).items():
         shown = f"{v:g}" if isinstance(v, (int, float)) else str(v)
@@ -466,6 +486,7 @@ def _flow_section(g, cylinder, re, out_dir, failed=(), extra=None):
     if int(round(re)) == 100 and not cylinder:
         blocks.append({"type": "text", "text": PEER_RE100})
     table = _metric_table(g, metrics)
+    moving = [c for c in series_settings if g[c].map(repr).nunique() > 1]
     if table is not None:
         ref_note = (f"OpenFOAM metrics against {g['openfoam_ref'].dropna().iloc[0]}."
                     if "openfoam_ref" in g and g["openfoam_ref"].notna().any()
@@ -479,7 +500,7 @@ def _flow_section(g, cylinder, re, out_dir, failed=(), extra=None):
                            + (_hugging_note(sorted(g["n"].unique())) if cylinder else ""),
                            "Wall times are of one process; cases ran two at a time on a "
                            "2-core machine, so they are comparable within a suite only "
-                           "roughly."]})
+                           "roughly."] + ([_series_note(g, moving)] if moving else [])})
     orders = orders_block(g, metrics, "Convergence orders")
     if orders:
         blocks.append(orders)
@@ -519,8 +540,12 @@ def build(suite: dict, records: list[dict], gates: list[dict], out_dir):
     else:
         if "cylinder" not in df:
             df["cylinder"] = False
-        # parameters other than model and n that vary get a section each
+        # parameters other than model and n that vary get a section each, unless they
+        # never vary at one n: then they are settings of the resolution series (the
+        # cylinder's wall-pressure sweep at dx = 0.005 only), noted, not split on
         variants = [c for c in varied_params(df) if c not in ("re", "cylinder")]
+        per_n = [c for c in variants if c != "seed" and _fixed_per_n(df, c)]
+        variants = [c for c in variants if c not in per_n]
         if "seed" in variants:
             # an ensemble over seeds: its spread is the result; the figures show one
             # seed of each ensemble (the smallest), not a section per seed
@@ -536,5 +561,6 @@ def build(suite: dict, records: list[dict], gates: list[dict], out_dir):
             failed = [r for r in records if r.get("status") != "ok"
                       and bool(r.get("cylinder", False)) == bool(cyl) and r.get("re") == re
                       and all(r.get(k) == v for k, v in extra.items())]
-            sections.append(_flow_section(g, bool(cyl), float(re), out_dir, failed, extra))
+            sections.append(_flow_section(g, bool(cyl), float(re), out_dir, failed, extra,
+                                          series_settings=per_n))
     return write_page(out_dir, suite, records, gates, sections)

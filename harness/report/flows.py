@@ -153,40 +153,57 @@ def _legend(ax, df, variant, style):
               frameon=False, fontsize=8, handlelength=3)
 
 
+#: solver options that get a row of panels each in the error-against-resolution
+#: figure (the scheme compared), so the line styles are left to the flow's own
+#: parameters (start, dt, ...)
+FACETS = ("wall_pressure_sweeps", "wall_ghost", "divergence")
+
+
 def _error_vs_n(df, kind, out_dir):
     if df["n"].nunique() < 2:
         return []  # a study at one resolution: its tables and dt figure say it
     metrics = METRICS[kind]
-    fig, axes = plt.subplots(1, len(metrics), figsize=(4.2 * len(metrics) + 1.5, 3.8),
-                             squeeze=False, layout="constrained")
     variant = [c for c in varied_params(df) if c != "seed"]
+    facets = [c for c in variant if c in FACETS]
+    variant = [c for c in variant if c not in facets]
+    rows = [(k, g) for k, g in df.groupby(facets, dropna=False)] if facets else [((), df)]
+    fig, axes = plt.subplots(len(rows), len(metrics),
+                             figsize=(4.2 * len(metrics) + 1.5, 3.8 * len(rows)),
+                             squeeze=False, layout="constrained",
+                             sharey="col")  # one scale per metric: the schemes compare by eye
     ensembles = ensemble_keys(df) is not None
     _, style = _variant_lines(df, variant)
-    for ax, (metric, name) in zip(axes[0], metrics):
-        for (model, *rest), g in df.groupby(["model"] + variant, dropna=False):
-            st = model_style(model)
-            by_n = g.groupby("n")[metric]
-            med = by_n.median().clip(lower=1e-16)
-            ls, lw = style(rest)
-            ax.loglog(med.index, med.to_numpy(), ls=ls, lw=lw, marker=st["marker"],
-                      color=st["color"])
-            if ensembles:
-                lo, hi = by_n.min().clip(lower=1e-16), by_n.max().clip(lower=1e-16)
-                ax.vlines(med.index, lo.to_numpy(), hi.to_numpy(), color=st["color"],
-                          alpha=0.6)
-        ax.set_xticks(sorted(df["n"].unique()))
-        ax.xaxis.set_major_formatter(matplotlib.ticker.ScalarFormatter())
-        ax.xaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
-        ax.set_xlabel("n (particles per unit length)")
-        ax.set_title(name, fontsize=9)
-        ax.grid(True, which="both", alpha=0.3)
-    _legend(axes[0][-1], df, variant, style)
+    for row, (fkey, part) in zip(axes, rows):
+        fkey = fkey if isinstance(fkey, tuple) else (fkey,)
+        where = ", ".join(f"{c} = {fmt_param(v)}" for c, v in zip(facets, fkey))
+        for ax, (metric, name) in zip(row, metrics):
+            for (model, *rest), g in part.groupby(["model"] + variant, dropna=False):
+                st = model_style(model)
+                by_n = g.groupby("n")[metric]
+                med = by_n.median().clip(lower=1e-16)
+                ls, lw = style(rest)
+                ax.loglog(med.index, med.to_numpy(), ls=ls, lw=lw, marker=st["marker"],
+                          color=st["color"])
+                if ensembles:
+                    lo, hi = by_n.min().clip(lower=1e-16), by_n.max().clip(lower=1e-16)
+                    ax.vlines(med.index, lo.to_numpy(), hi.to_numpy(), color=st["color"],
+                              alpha=0.6)
+            ax.set_xticks(sorted(df["n"].unique()))
+            ax.xaxis.set_major_formatter(matplotlib.ticker.ScalarFormatter())
+            ax.xaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
+            ax.set_xlabel("n (particles per unit length)")
+            ax.set_title(name + (f"\n{where}" if where else ""), fontsize=9)
+            ax.grid(True, which="both", alpha=0.3)
+        _legend(row[-1], part, variant, style)
     fig.suptitle(f"{TITLES[kind]}: errors against resolution")
+    facet_text = (" One row of panels per value of " + ", ".join(facets) +
+                  " (same axes in every row)." if facets else "")
     return [figure_block(fig, out_dir, "fig_errors", "Errors against resolution",
                          "Each error measure against the number of particles per unit "
                          "length, log-log; colour and marker: the model, line style: the "
                          "values of the varied parameters (legend). With seeds varied, the "
-                         "line is the median over the seeds and the bar their range.")]
+                         "line is the median over the seeds and the bar their range."
+                         + facet_text)]
 
 
 def _error_vs_dt(df, kind, out_dir):
