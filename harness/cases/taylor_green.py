@@ -5,6 +5,13 @@ b = -8 pi^2 / Re (Re = U L / nu, U = L = 1).  Kinetic energy decays as
 e^{2bt}.  Metrics: the decay rate fitted to log KE(t) against b, and the L1
 velocity error sum|u - u_exact| / sum|u_exact| at t_end (particles compared
 with the exact field at their own positions).
+
+``density_ref``: the reference of Eq. 13's density term, rho*/rho_0.  "initial"
+(the default) takes each particle's summation density at t = 0, so a disordered
+start keeps its disorder as the target and the density term pulls particles back
+towards it against the shifting, the harder the smaller dt (alpha / dt^2).
+"lattice" takes the summation density of the undisturbed lattice (uniform): the
+discrete rho_0 of the fluid at rest.  On a lattice start the two are the same.
 """
 from __future__ import annotations
 
@@ -15,8 +22,12 @@ from typing import ClassVar
 import numpy as np
 
 from .. import particles
-from .base import require
+from ..isph import Solver
+from .base import id_neutral, require
 from .isph_common import ISPHCase, config_for, initial_state, run_solver, solver_metrics, thin
+
+
+DENSITY_REFS = ("initial", "lattice")
 
 
 def exact_velocity(pos, t, re, u0=1.0):
@@ -35,6 +46,7 @@ class TaylorGreenCase(ISPHCase):
     re: float = 100.0
     amplitude: float = 0.0     # initial disorder, in dx
     seed: int = 1
+    density_ref: str = id_neutral("initial")  # Eq. 13's rho_0: "initial" or "lattice"
 
     def __post_init__(self):
         super().__post_init__()
@@ -44,6 +56,9 @@ class TaylorGreenCase(ISPHCase):
         # same run
         require(self.wall_ghost == "adami", "wall_ghost", self.wall_ghost,
                 "has no effect in the periodic Taylor-Green box (no walls)")
+        require(self.density_ref in DENSITY_REFS, "density_ref", self.density_ref,
+                "'initial' (each particle's summation density at t = 0) or 'lattice' "
+                "(that of the undisturbed lattice)")
         require(self.wall_pressure_sweeps == 0, "wall_pressure_sweeps",
                 self.wall_pressure_sweeps,
                 "has no effect in the periodic Taylor-Green box (no walls)")
@@ -54,10 +69,15 @@ class TaylorGreenCase(ISPHCase):
 
     def run(self) -> dict:
         n, dx = self.n, 1.0 / self.n
-        pos, _ = particles.lattice(n, 2, pad=0)
-        pos = particles.perturb(pos, dx, self.amplitude, self.seed) % 1.0
-        state = initial_state(pos, exact_velocity(pos, 0.0, self.re), np.zeros(len(pos), bool))
+        lattice, _ = particles.lattice(n, 2, pad=0)
+        pos = particles.perturb(lattice, dx, self.amplitude, self.seed) % 1.0
+        no_walls = np.zeros(len(pos), bool)
+        state = initial_state(pos, exact_velocity(pos, 0.0, self.re), no_walls)
         cfg = config_for(self, nu=1.0 / self.re, u_ref=1.0, period=(1.0, 1.0))
+        if self.density_ref == "lattice":
+            # a solver on the undisturbed lattice measures its summation density
+            state.density_ref = Solver(cfg, initial_state(
+                lattice, np.zeros_like(lattice), no_walls)).state.density_ref
         solver, wall = run_solver(self, cfg, state)
         st = solver.state
         t = np.array(st.series["t"])
