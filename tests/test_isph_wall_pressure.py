@@ -49,8 +49,9 @@ def test_sweeps_iterate_towards_the_wall_consistent_pressure():
 def test_one_sweep_lets_the_impulsive_start_find_the_hydrostatic_pressure():
     """The hydrostatic suite's failing case, in small: from p = 0 with the CFL step
     the lagged walls leave a transient that is still 1.9 % of rho g H at t = 1
-    (n = 40; 2.7 % at n = 60). One sweep brings it to 0.40 %, the level at which
-    the start at rest holds it (0.28 %): below the quick suite's 0.6 % gate."""
+    (n = 40; 2.7 % at n = 60). One sweep brings it to 0.40 %, near the 0.28 % at
+    which the start at rest holds it. The bounds: half the lagged value's 1.9 %
+    above, 1.5 times the swept 0.40 % below."""
     lagged = HydrostaticCase(model="VISC-03", n=40, start="impulsive").run()
     swept = HydrostaticCase(model="VISC-03", n=40, start="impulsive",
                             wall_pressure_sweeps=1).run()
@@ -78,7 +79,60 @@ def test_ppe_rows_annihilate_a_constant_with_the_walls():
 def test_bad_sweeps_are_clear_errors():
     with pytest.raises(ValueError, match="wall_pressure_sweeps must be an integer >= 0"):
         SolverConfig(model="VISC-01", dx=0.1, nu=0.01, wall_pressure_sweeps=-1)
-    with pytest.raises(CaseError, match="wall_pressure_sweeps"):
-        HydrostaticCase(model="VISC-01", n=20, wall_pressure_sweeps=1.5)
+    with pytest.raises(ValueError, match="wall_pressure_sweeps must be an integer"):
+        SolverConfig(model="VISC-01", dx=0.1, nu=0.01, wall_pressure_sweeps=True)
+    for bad in (1.5, True, -1):
+        with pytest.raises(CaseError, match="wall_pressure_sweeps"):
+            HydrostaticCase(model="VISC-01", n=20, wall_pressure_sweeps=bad)
     with pytest.raises(CaseError, match="no walls"):
         TaylorGreenCase(model="VISC-01", n=20, wall_pressure_sweeps=1)
+
+
+def test_sweeps_keep_the_amg_hierarchy_count_every_solve_and_resume_exactly(tmp_path,
+                                                                           monkeypatch):
+    """Above AMG_MIN unknowns a sweep reuses the step's hierarchy (rebuilt every
+    amg_every steps, not on every solve), the ppe_iterations series counts every
+    solve of a step, and a run with sweeps resumed from a checkpoint equals the
+    uninterrupted one."""
+    n = 48
+    assert n * n > ppe.AMG_MIN
+    pos, wall = tank(n)
+    builds = []
+    real = ppe._amg_hierarchy
+    monkeypatch.setattr(ppe, "_amg_hierarchy", lambda a, m: builds.append(1) or real(a, m))
+    solves = []
+    real_solve = ppe.PressureSolver.solve
+
+    def counted(self, *args, **kw):
+        out = real_solve(self, *args, **kw)
+        solves.append(self.last_iterations)
+        return out
+    monkeypatch.setattr(ppe.PressureSolver, "solve", counted)
+    cfg = SolverConfig(model="VISC-01", dx=1 / n, nu=0.01, gravity=(0.0, -1.0), dt=2e-3,
+                       amg_every=5, wall_pressure_sweeps=2)
+
+    def state():
+        return initial_state(pos, np.zeros_like(pos), wall)
+    full = Solver(cfg, state(), domain=(np.zeros(2), np.ones(2)))
+    for _ in range(20):
+        full.step()
+    assert len(builds) == 4 and len(solves) == 60
+    per_step = [sum(solves[3 * k:3 * k + 3]) for k in range(20)]
+    assert full.state.series["ppe_iterations"] == per_step
+
+    ck = tmp_path / "ck.npz"
+    first = Solver(cfg, state(), domain=(np.zeros(2), np.ones(2)), checkpoint=ck,
+                   checkpoint_every=10)
+    first.run(10 * first.dt)
+    second = Solver.resume(cfg, state(), ck, domain=(np.zeros(2), np.ones(2)),
+                           checkpoint_every=10)
+    second.run(20 * second.dt)
+    assert second.state.step == 20
+    assert np.array_equal(full.state.pos, second.state.pos)
+    assert np.array_equal(full.state.pressure, second.state.pressure)
+
+
+def test_sweeps_need_the_level_blind_gradient():
+    with pytest.raises(ValueError, match="needs pressure_gradient = 'corrected'"):
+        SolverConfig(model="VISC-01", dx=0.1, nu=0.01, wall_pressure_sweeps=1,
+                     pressure_gradient="symmetric")

@@ -63,7 +63,9 @@ def validate_common(case):
     require(case.wall_ghost in WALL_GHOSTS, "wall_ghost", case.wall_ghost,
             "'adami' (Shepard mean around the wall particle) or 'mirror' (linear MLS at "
             "its mirror point)")
-    require(isinstance(case.wall_pressure_sweeps, int) and case.wall_pressure_sweeps >= 0,
+    require(isinstance(case.wall_pressure_sweeps, int)
+            and not isinstance(case.wall_pressure_sweeps, bool)
+            and case.wall_pressure_sweeps >= 0,
             "wall_pressure_sweeps", case.wall_pressure_sweeps,
             "extra PPE solves per step: an integer >= 0 (0: wall pressures lag one solve)")
     require(case.divergence in DIVERGENCES, "divergence", case.divergence,

@@ -42,8 +42,10 @@ class SolverConfig:
     either way, so that runs compare.  ``wall_pressure_sweeps``: extra PPE
     solves per step, each with the wall pressures extrapolated (Adami) from the
     solve before it; 0 (the default) leaves them one solve behind.  With
-    sweeps the pressure is shifted to zero fluid mean after every step (see
-    :class:`.solver.Solver`).
+    sweeps the pressure is shifted to zero fluid mean after every step, which
+    the corrected gradient does not see (so sweeps need it; see
+    :class:`.solver.Solver`).  The ``ppe_iterations`` series counts every
+    solve of a step.
     """
 
     model: str
@@ -91,9 +93,12 @@ class SolverConfig:
             if value not in allowed:
                 raise ValueError(f"{name} must be one of {', '.join(map(str, allowed))}, "
                                  f"got {value!r}")
-        if not (isinstance(self.wall_pressure_sweeps, int) and self.wall_pressure_sweeps >= 0):
-            raise ValueError("wall_pressure_sweeps must be an integer >= 0, got "
-                             f"{self.wall_pressure_sweeps!r}")
+        sweeps = self.wall_pressure_sweeps
+        if not (isinstance(sweeps, int) and not isinstance(sweeps, bool) and sweeps >= 0):
+            raise ValueError(f"wall_pressure_sweeps must be an integer >= 0, got {sweeps!r}")
+        if sweeps and self.pressure_gradient != "corrected":
+            # the sweeps pin the free pressure level, which Eq. 3 (P_i + P_j) would feel
+            raise ValueError("wall_pressure_sweeps needs pressure_gradient = 'corrected'")
         if not 0.0 <= self.alpha <= 1.0:
             raise ValueError(f"alpha must lie in [0, 1], got {self.alpha}")
 

@@ -82,8 +82,8 @@ def assemble(pos, vol, is_wall, kc, eta2, nb, per):
     """A (fluid x fluid, CSR), the fluid-wall coupling W (fluid x all particles,
     CSR, wall columns only) and the fluid particles' indices.
 
-    A P_f = -b + W P reproduces  L_i(P) = b_i,  L the VISC-01 sum, for the wall
-    pressures held in P (the right-hand side's wall term is ``wall_term(W, P)``).
+    A P_f = -b - W P = -b + wall_term(W, P) reproduces  L_i(P) = b_i,  L the
+    VISC-01 sum, for the wall pressures held in P.
     """
     rows = np.flatnonzero(~is_wall).astype(np.int64)
     unknown = np.full(len(pos), -1, dtype=np.int64)

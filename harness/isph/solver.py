@@ -116,6 +116,7 @@ class Solver:
         self.timers = defaultdict(float)
         self._nb = None
         self._clipped = 0.0
+        self._ppe_iterations, self._ppe_residual = 0, 0.0
         #: > 0: resumed from a checkpoint at this step
         self.resumed_at_step = int(state.step)
         # a checkpoint from before wall_s existed: the steps before it were not timed
@@ -226,6 +227,7 @@ class Solver:
         b = ppe.source(cfg.rho, self.alpha, dt, ratio[rows], div[rows])
         tm["ppe_assembly"] += time.perf_counter() - t0
 
+        iterations, residual = 0, 0.0
         for sweep in range(cfg.wall_pressure_sweeps + 1):
             if sweep:
                 # extrapolate the wall pressures again from this step's solution, so
@@ -246,6 +248,10 @@ class Solver:
                     f"PPE did not converge (residual {ps.last_residual:.2e} "
                     f"after {ps.last_iterations} iterations){why}", st.step, st.t)
             pressure[rows] = p_f
+            iterations += self.pressure_solver.last_iterations
+            residual = max(residual, self.pressure_solver.last_residual)
+        # the step's PPE cost: every solve's CG iterations, the worst residual
+        self._ppe_iterations, self._ppe_residual = iterations, residual
 
         t0 = time.perf_counter()
         self._wall_pressure(r_star, pressure, nb_s)
@@ -284,10 +290,13 @@ class Solver:
         if self.constraint is not None:
             self.reflections += int(self.constraint(r_new, u_new, fluid))
         if cfg.wall_pressure_sweeps and st.is_wall.any():
-            # no particle holds a Dirichlet value, so the level of P is free; repeated
-            # wall extrapolation lets it drift by the source's mean every sweep.  The
-            # corrected gradient and the PPE solution with shifted wall data move with
-            # it exactly, so pinning the fluid mean to 0 changes nothing else
+            # no particle holds a Dirichlet value, so the level of P is free and drifts
+            # by the source's mean with every wall extrapolation, once per solve.  The
+            # corrected gradient does not see it, and wall data shifted by c shift the
+            # PPE solution by c (tests), so pinning the fluid mean to 0 changes the
+            # result only within the CG tolerance (rtol |rhs|, and |rhs| holds the
+            # level's wall term).  Only with sweeps, so that sweeps = 0 stays bitwise
+            # the solver every committed record was run with
             pressure -= pressure[fluid].mean()
         st.pos, st.velocity, st.pressure = r_new, u_new, pressure
         self._nb = nb_n
@@ -308,8 +317,8 @@ class Solver:
                                          (st.velocity[fluid] ** 2).sum(1)).sum()))
         s["max_div"].append(float(np.abs(div_new[fluid]).max()))
         s["density_error"].append(float(np.abs(ratio[fluid] - 1.0).max()))
-        s["ppe_iterations"].append(int(self.pressure_solver.last_iterations))
-        s["ppe_residual"].append(float(self.pressure_solver.last_residual))
+        s["ppe_iterations"].append(int(self._ppe_iterations))
+        s["ppe_residual"].append(float(self._ppe_residual))
         s["max_speed"].append(float(np.sqrt((st.velocity[fluid] ** 2).sum(1).max())))
         s["reflections"].append(self.reflections)
         # a resumed pre-existing checkpoint may lack earlier entries of this series
