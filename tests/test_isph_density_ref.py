@@ -6,7 +6,7 @@ import pytest
 from harness import particles
 from harness.cases.base import CaseError
 from harness.cases.isph_common import initial_state
-from harness.cases.taylor_green import TaylorGreenCase
+from harness.cases.taylor_green import TaylorGreenCase, lattice_density
 from harness.isph import Solver, SolverConfig
 
 N = 40
@@ -23,8 +23,7 @@ def disordered_rest(ref):
                        shift_a=20.0)  # the flow cases' A
     state = initial_state(pos.copy(), np.zeros_like(pos), no_walls)
     if ref == "lattice":
-        state.density_ref = Solver(cfg, initial_state(
-            lattice, np.zeros_like(lattice), no_walls)).state.density_ref
+        state.density_ref = lattice_density(cfg, lattice)
     s = Solver(cfg, state)
     before = s._density(pos, s._neighbours(pos)).std()
     for _ in range(40):
@@ -59,3 +58,20 @@ def test_on_a_lattice_start_the_two_references_are_the_same_run():
 def test_an_unknown_density_reference_is_a_clear_error():
     with pytest.raises(CaseError, match="density_ref"):
         TaylorGreenCase(model="VISC-01", n=16, density_ref="mean")
+
+
+def test_the_case_gives_a_disordered_start_the_lattice_reference():
+    """What the case hands the solver at amplitude 0.5: with "lattice" a uniform
+    reference equal to the undisturbed lattice's, not the start's sums (which
+    spread by about 3 %, the "initial" reference)."""
+    case = TaylorGreenCase(model="VISC-03", n=N, amplitude=0.5, density_ref="lattice")
+    cfg = case.config()
+    lattice_ref = case.initial_flow(cfg).density_ref
+    assert np.ptp(lattice_ref) < 1e-12 * lattice_ref.mean()
+    lattice, _ = particles.lattice(N, 2, pad=0)
+    assert np.array_equal(lattice_ref, lattice_density(cfg, lattice))
+    initial = TaylorGreenCase(model="VISC-03", n=N, amplitude=0.5)
+    start = initial.initial_flow(cfg)
+    assert start.density_ref is None  # measured by the solver from the start
+    start_ref = Solver(cfg, start).state.density_ref
+    assert np.ptp(start_ref) > 0.05 * start_ref.mean()

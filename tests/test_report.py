@@ -213,3 +213,13 @@ def test_a_setting_fixed_at_each_resolution_is_part_of_the_series_not_a_variant(
     beside = pd.DataFrame({"n": [50, 50, 100, 100],
                            "wall_ghost": ["adami", "mirror", "adami", "mirror"]})
     assert not _fixed_per_n(beside, "wall_ghost")
+    # decided from the suite files' cases, finished or not
+    from pathlib import Path
+
+    from harness.report.cavity import _defined_cases
+
+    suites = Path(__file__).resolve().parent.parent / "suites"
+    cyl = _defined_cases({"path": str(suites / "cylinder.toml")}, None)
+    assert len(cyl) == 20 and _fixed_per_n(cyl, "wall_pressure_sweeps")
+    re100 = _defined_cases({"path": str(suites / "cavity_re100.toml")}, None)
+    assert not _fixed_per_n(re100, "wall_ghost")

@@ -30,6 +30,13 @@ from .isph_common import ISPHCase, config_for, initial_state, run_solver, solver
 DENSITY_REFS = ("initial", "lattice")
 
 
+def lattice_density(cfg, lattice):
+    """Eq. 1's summation density of the undisturbed periodic lattice ``lattice``,
+    per particle (uniform), as a solver on it measures its reference."""
+    return Solver(cfg, initial_state(lattice, np.zeros_like(lattice),
+                                     np.zeros(len(lattice), bool))).state.density_ref
+
+
 def exact_velocity(pos, t, re, u0=1.0):
     b = -8.0 * math.pi**2 / re
     x, y = pos[:, 0], pos[:, 1]
@@ -67,17 +74,24 @@ class TaylorGreenCase(ISPHCase):
         dis = f"-a{self.amplitude:g}" if self.amplitude else ""
         return f"tg-{self.model}-n{self.n}{dis}"
 
-    def run(self) -> dict:
-        n, dx = self.n, 1.0 / self.n
-        lattice, _ = particles.lattice(n, 2, pad=0)
-        pos = particles.perturb(lattice, dx, self.amplitude, self.seed) % 1.0
-        no_walls = np.zeros(len(pos), bool)
-        state = initial_state(pos, exact_velocity(pos, 0.0, self.re), no_walls)
-        cfg = config_for(self, nu=1.0 / self.re, u_ref=1.0, period=(1.0, 1.0))
+    def config(self):
+        return config_for(self, nu=1.0 / self.re, u_ref=1.0, period=(1.0, 1.0))
+
+    def initial_flow(self, cfg):
+        """The start: the (perturbed) lattice with the exact velocity, and with
+        ``density_ref = "lattice"`` the lattice's reference density."""
+        lattice, _ = particles.lattice(self.n, 2, pad=0)
+        pos = particles.perturb(lattice, 1.0 / self.n, self.amplitude, self.seed) % 1.0
+        state = initial_state(pos, exact_velocity(pos, 0.0, self.re), np.zeros(len(pos), bool))
         if self.density_ref == "lattice":
-            # a solver on the undisturbed lattice measures its summation density
-            state.density_ref = Solver(cfg, initial_state(
-                lattice, np.zeros_like(lattice), no_walls)).state.density_ref
+            state.density_ref = lattice_density(cfg, lattice)
+        return state
+
+    def run(self) -> dict:
+        dx = 1.0 / self.n
+        cfg = self.config()
+        state = self.initial_flow(cfg)
+        pos = state.pos.copy()
         solver, wall = run_solver(self, cfg, state)
         st = solver.state
         t = np.array(st.series["t"])

@@ -27,8 +27,8 @@ import pandas as pd  # noqa: E402
 
 from .. import analysis as A  # noqa: E402
 from .common import (  # noqa: E402
-    clear_figures, ensemble_keys, figure_block, orders_block, slug, spread_table, table_html,
-    varied_params, write_page)
+    clear_figures, ensemble_keys, figure_block, fmt_param, orders_block, slug, spread_table,
+    table_html, varied_params, write_page)
 from .figures import _models, model_style  # noqa: E402
 
 GHIA_METRICS = [("err_u_min", "Err = |u_min - u_min,Ghia|"),
@@ -454,21 +454,37 @@ def _spread_section(df):
     return {"id": "spread", "title": "Reproducibility: spread over seeds", "blocks": [block]}
 
 
+def _defined_cases(suite, df):
+    """The suite file's cases as a frame (every case, run or not), so that what is
+    a variant does not depend on which cases have finished; the records' frame
+    when the file cannot be read."""
+    import dataclasses
+
+    from ..suite import SuiteError, load_suite
+
+    path = suite.get("path") if isinstance(suite, dict) else None
+    if not path:
+        return df
+    try:
+        cases = load_suite(path).cases
+    except (OSError, SuiteError):
+        return df
+    return pd.DataFrame([dataclasses.asdict(c) for c in cases]) if cases else df
+
+
 def _fixed_per_n(df, column) -> bool:
     """True when every resolution's records share one value of ``column``."""
     return bool((df.groupby("n")[column].agg(lambda v: v.map(repr).nunique()) == 1).all())
 
 
 def _series_note(g, columns) -> str:
-    """'wall_pressure_sweeps = 1 at n = 200, 0 at n = 40, 50, ...' for each column."""
+    """'wall_pressure_sweeps = 0 at n = 40, 50, ...; 1 at n = 200' for each column."""
     parts = []
     for c in columns:
         by_value = {}
         for n, v in g.groupby("n")[c].first().items():
             by_value.setdefault(v, []).append(str(int(n)))
-        parts.append(f"{c} = " + "; ".join(f"{v:g} at n = {', '.join(ns)}"
-                                           if isinstance(v, (int, float)) else
-                                           f"{v} at n = {', '.join(ns)}"
+        parts.append(f"{c} = " + "; ".join(f"{fmt_param(v)} at n = {', '.join(ns)}"
                                            for v, ns in by_value.items()))
     return ("Settings that change along the resolution series (one value per n, so not "
             "a variant to compare at one n): " + ". ".join(parts) + ".")
@@ -477,8 +493,7 @@ def _series_note(g, columns) -> str:
 def _flow_section(g, cylinder, re, out_dir, failed=(), extra=None, series_settings=()):
     name = ("Cavity with a cylinder" if cylinder else "Lid-driven cavity") + f", Re = {re:g}"
     for k, v in (extra or {}).items():
-        shown = f"{v:g}" if isinstance(v, (int, float)) else str(v)
-        name += f", {k} = {shown}" + (" (CFL step)" if k == "dt" and v == 0 else "")
+        name += f", {k} = {fmt_param(v)}" + (" (CFL step)" if k == "dt" and v == 0 else "")
     tag = slug(name)
     refs = _openfoam_refs(cylinder, int(round(re)))
     metrics = OF_METRICS if cylinder else GHIA_METRICS + OF_METRICS
@@ -544,7 +559,9 @@ def build(suite: dict, records: list[dict], gates: list[dict], out_dir):
         # never vary at one n: then they are settings of the resolution series (the
         # cylinder's wall-pressure sweep at dx = 0.005 only), noted, not split on
         variants = [c for c in varied_params(df) if c not in ("re", "cylinder")]
-        per_n = [c for c in variants if c != "seed" and _fixed_per_n(df, c)]
+        defined = _defined_cases(suite, df)
+        per_n = [c for c in variants if c != "seed" and c in defined
+                 and _fixed_per_n(defined, c)]
         variants = [c for c in variants if c not in per_n]
         if "seed" in variants:
             # an ensemble over seeds: its spread is the result; the figures show one

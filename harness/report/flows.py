@@ -159,23 +159,32 @@ def _legend(ax, df, variant, style):
 FACETS = ("wall_pressure_sweeps", "wall_ghost", "divergence")
 
 
+def _facet_rows(df, variant):
+    """Split ``variant`` into the FACETS options that vary and the rest; the
+    records of each combination of the facets, with its title ("" without)."""
+    facets = [c for c in variant if c in FACETS]
+    rest = [c for c in variant if c not in facets]
+    if not facets:
+        return facets, rest, [("", df)]
+    rows = []
+    for key, g in df.groupby(facets, dropna=False):
+        key = key if isinstance(key, tuple) else (key,)
+        rows.append((", ".join(f"{c} = {fmt_param(v)}" for c, v in zip(facets, key)), g))
+    return facets, rest, rows
+
+
 def _error_vs_n(df, kind, out_dir):
     if df["n"].nunique() < 2:
         return []  # a study at one resolution: its tables and dt figure say it
     metrics = METRICS[kind]
-    variant = [c for c in varied_params(df) if c != "seed"]
-    facets = [c for c in variant if c in FACETS]
-    variant = [c for c in variant if c not in facets]
-    rows = [(k, g) for k, g in df.groupby(facets, dropna=False)] if facets else [((), df)]
+    facets, variant, rows = _facet_rows(df, [c for c in varied_params(df) if c != "seed"])
     fig, axes = plt.subplots(len(rows), len(metrics),
                              figsize=(4.2 * len(metrics) + 1.5, 3.8 * len(rows)),
                              squeeze=False, layout="constrained",
                              sharey="col")  # one scale per metric: the schemes compare by eye
     ensembles = ensemble_keys(df) is not None
     _, style = _variant_lines(df, variant)
-    for row, (fkey, part) in zip(axes, rows):
-        fkey = fkey if isinstance(fkey, tuple) else (fkey,)
-        where = ", ".join(f"{c} = {fmt_param(v)}" for c, v in zip(facets, fkey))
+    for row, (where, part) in zip(axes, rows):
         for ax, (metric, name) in zip(row, metrics):
             for (model, *rest), g in part.groupby(["model"] + variant, dropna=False):
                 st = model_style(model)
@@ -208,39 +217,45 @@ def _error_vs_n(df, kind, out_dir):
 
 def _error_vs_dt(df, kind, out_dir):
     """With dt varied: each error against the step actually used, one line per
-    (model, n, other parameters), so a time-step dependence is seen at once."""
+    (model, n, other parameters), so a time-step dependence is seen at once; a
+    row of panels per value of the FACETS options."""
     variant = varied_params(df)
     if "dt" not in variant or "dt_used" not in df:
         return []
     metrics = METRICS[kind]
-    others = (["n"] if df["n"].nunique() > 1 else []) + \
-        [c for c in variant if c not in ("dt", "model", "n")]
+    facets, others, rows = _facet_rows(
+        df, (["n"] if df["n"].nunique() > 1 else []) +
+        [c for c in variant if c not in ("dt", "model", "n")])
     _, style = _variant_lines(df, others)
-    fig, axes = plt.subplots(1, len(metrics), figsize=(4.2 * len(metrics) + 1.5, 3.8),
-                             squeeze=False, layout="constrained")
-    drawn = []
-    for ax, (metric, name) in zip(axes[0], metrics):
-        for (model, *rest), g in df.groupby(["model"] + others, dropna=False):
-            g = g.sort_values("dt_used")
-            if g[metric].notna().sum() < 2:
-                continue
-            st = model_style(model)
-            ls, lw = style(rest)
-            ax.loglog(g["dt_used"], g[metric].clip(lower=1e-16), ls=ls, lw=lw,
-                      marker=st["marker"], color=st["color"])
-            drawn.append(g)
-        ax.xaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
-        ax.set_xlabel("time step used")
-        ax.set_title(name, fontsize=9)
-        ax.grid(True, which="both", alpha=0.3)
-    if drawn:
-        _legend(axes[0][-1], pd.concat(drawn), others, style)
+    fig, axes = plt.subplots(len(rows), len(metrics),
+                             figsize=(4.2 * len(metrics) + 1.5, 3.8 * len(rows)),
+                             squeeze=False, layout="constrained", sharey="col")
+    for row, (where, part) in zip(axes, rows):
+        drawn = []
+        for ax, (metric, name) in zip(row, metrics):
+            for (model, *rest), g in part.groupby(["model"] + others, dropna=False):
+                g = g.sort_values("dt_used")
+                if g[metric].notna().sum() < 2:
+                    continue
+                st = model_style(model)
+                ls, lw = style(rest)
+                ax.loglog(g["dt_used"], g[metric].clip(lower=1e-16), ls=ls, lw=lw,
+                          marker=st["marker"], color=st["color"])
+                drawn.append(g)
+            ax.xaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
+            ax.set_xlabel("time step used")
+            ax.set_title(name + (f"\n{where}" if where else ""), fontsize=9)
+            ax.grid(True, which="both", alpha=0.3)
+        if drawn:
+            _legend(row[-1], pd.concat(drawn), others, style)
     fig.suptitle(f"{TITLES[kind]}: errors against the time step")
+    facet_text = (" One row of panels per value of " + ", ".join(facets) +
+                  " (same axes in every row)." if facets else "")
     return [figure_block(fig, out_dir, "fig_errors_dt", "Errors against the time step",
                          "Each error measure against the step used (a case with dt = 0 "
                          "at its CFL/viscous step), log-log; colour and marker: the model, "
                          "line style: the other varied parameters (legend). A converged "
-                         "scheme flattens out as dt falls.")]
+                         "scheme flattens out as dt falls." + facet_text)]
 
 
 def _curves(df, kind, out_dir):
@@ -248,13 +263,18 @@ def _curves(df, kind, out_dir):
     if kind == "taylor_green" and "series_t" in finest:
         fig, ax = plt.subplots(figsize=(6.5, 4), layout="constrained")
         shown = False
-        for r in finest.itertuples():
-            st = model_style(r.model)
-            ax.semilogy(r.series_t, r.series_ke, color=st["color"],
-                        label=f"{r.model}" + (f" (a = {r.amplitude:g})" if r.amplitude else ""),
-                        ls="-" if not r.amplitude else "--")
+        variant = [c for c in varied_params(finest) if c != "seed"]
+        _, style = _variant_lines(finest, variant)
+        for _, r in finest.iterrows():
+            st = model_style(r["model"])
+            values = [r[c] for c in variant]
+            ls, lw = style(values)
+            ax.semilogy(r["series_t"], r["series_ke"], color=st["color"], ls=ls, lw=lw,
+                        label=", ".join([r["model"]] + [f"{c} = {fmt_param(v)}"
+                                                       for c, v in zip(variant, values)]))
             if not shown:
-                ax.semilogy(r.series_t, r.series_ke_exact, "k:", lw=2, label="exact e^{2bt}")
+                ax.semilogy(r["series_t"], r["series_ke_exact"], "k:", lw=2,
+                            label="exact e^{2bt}")
                 shown = True
         ax.set_xlabel("t")
         ax.set_ylabel("kinetic energy")
@@ -289,9 +309,12 @@ def _curves(df, kind, out_dir):
                              "is evaluated by harness.cases.channel for the plot only.")]
     if kind == "hydrostatic" and "profile_p" in finest:
         fig, ax = plt.subplots(figsize=(6, 4), layout="constrained")
+        labelled = set()
         for i, r in enumerate(finest.itertuples()):
             st = model_style(r.model)
-            ax.plot(r.profile_p, r.profile_y, ".", ms=3, color=st["color"], label=r.model)
+            ax.plot(r.profile_p, r.profile_y, ".", ms=3, color=st["color"],
+                    label=None if r.model in labelled else r.model)
+            labelled.add(r.model)
             if i == 0:
                 ax.plot(r.profile_p_exact, r.profile_y, "k-", label="rho g (mean y - y)")
         ax.set_xlabel("p - mean(p)")
@@ -299,7 +322,8 @@ def _curves(df, kind, out_dir):
         ax.legend(frameon=False, fontsize=8)
         return [figure_block(fig, out_dir, "fig_pressure", "Pressure against depth",
                              "Fluid-particle pressure (mean removed) against height at t_end, "
-                             "finest resolution, with the hydrostatic line.")]
+                             "every case at the finest resolution overlaid (one colour per "
+                             "model), with the hydrostatic line.")]
     return []
 
 
