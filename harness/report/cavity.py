@@ -458,8 +458,7 @@ def _defined_cases(suite, df):
     """The suite file's cases as a frame (every case, run or not), so that what is
     a variant does not depend on which cases have finished; the records' frame
     when the file cannot be read."""
-    import dataclasses
-
+    from ..cases.base import case_fields
     from ..suite import SuiteError, load_suite
 
     path = suite.get("path") if isinstance(suite, dict) else None
@@ -469,7 +468,7 @@ def _defined_cases(suite, df):
         cases = load_suite(path).cases
     except (OSError, SuiteError):
         return df
-    return pd.DataFrame([dataclasses.asdict(c) for c in cases]) if cases else df
+    return pd.DataFrame([case_fields(c) for c in cases]) if cases else df
 
 
 def _fixed_per_n(df, column) -> bool:

@@ -173,15 +173,24 @@ def _facet_rows(df, variant):
     return facets, rest, rows
 
 
+def _facet_figure(rows, metrics):
+    """A row of panels per facet row, one column per metric, one y scale per column."""
+    return plt.subplots(len(rows), len(metrics),
+                        figsize=(4.2 * len(metrics) + 1.5, 3.8 * len(rows)),
+                        squeeze=False, layout="constrained", sharey="col")
+
+
+def _facet_text(facets) -> str:
+    return (" One row of panels per value of " + ", ".join(facets) +
+            " (same axes in every row)." if facets else "")
+
+
 def _error_vs_n(df, kind, out_dir):
     if df["n"].nunique() < 2:
         return []  # a study at one resolution: its tables and dt figure say it
     metrics = METRICS[kind]
     facets, variant, rows = _facet_rows(df, [c for c in varied_params(df) if c != "seed"])
-    fig, axes = plt.subplots(len(rows), len(metrics),
-                             figsize=(4.2 * len(metrics) + 1.5, 3.8 * len(rows)),
-                             squeeze=False, layout="constrained",
-                             sharey="col")  # one scale per metric: the schemes compare by eye
+    fig, axes = _facet_figure(rows, metrics)
     ensembles = ensemble_keys(df) is not None
     _, style = _variant_lines(df, variant)
     for row, (where, part) in zip(axes, rows):
@@ -205,14 +214,12 @@ def _error_vs_n(df, kind, out_dir):
             ax.grid(True, which="both", alpha=0.3)
         _legend(row[-1], part, variant, style)
     fig.suptitle(f"{TITLES[kind]}: errors against resolution")
-    facet_text = (" One row of panels per value of " + ", ".join(facets) +
-                  " (same axes in every row)." if facets else "")
     return [figure_block(fig, out_dir, "fig_errors", "Errors against resolution",
                          "Each error measure against the number of particles per unit "
                          "length, log-log; colour and marker: the model, line style: the "
                          "values of the varied parameters (legend). With seeds varied, the "
                          "line is the median over the seeds and the bar their range."
-                         + facet_text)]
+                         + _facet_text(facets))]
 
 
 def _error_vs_dt(df, kind, out_dir):
@@ -227,9 +234,7 @@ def _error_vs_dt(df, kind, out_dir):
         df, (["n"] if df["n"].nunique() > 1 else []) +
         [c for c in variant if c not in ("dt", "model", "n")])
     _, style = _variant_lines(df, others)
-    fig, axes = plt.subplots(len(rows), len(metrics),
-                             figsize=(4.2 * len(metrics) + 1.5, 3.8 * len(rows)),
-                             squeeze=False, layout="constrained", sharey="col")
+    fig, axes = _facet_figure(rows, metrics)
     for row, (where, part) in zip(axes, rows):
         drawn = []
         for ax, (metric, name) in zip(row, metrics):
@@ -249,13 +254,11 @@ def _error_vs_dt(df, kind, out_dir):
         if drawn:
             _legend(row[-1], pd.concat(drawn), others, style)
     fig.suptitle(f"{TITLES[kind]}: errors against the time step")
-    facet_text = (" One row of panels per value of " + ", ".join(facets) +
-                  " (same axes in every row)." if facets else "")
     return [figure_block(fig, out_dir, "fig_errors_dt", "Errors against the time step",
                          "Each error measure against the step used (a case with dt = 0 "
                          "at its CFL/viscous step), log-log; colour and marker: the model, "
                          "line style: the other varied parameters (legend). A converged "
-                         "scheme flattens out as dt falls." + facet_text)]
+                         "scheme flattens out as dt falls." + _facet_text(facets))]
 
 
 def _curves(df, kind, out_dir):
