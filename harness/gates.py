@@ -13,6 +13,11 @@ Each gate type takes a ``metric`` (a record column) and a ``where`` filter
 * ``rel_diff_max``: |a - b| / |b| <= ``max`` for every matched pair.
 * ``decreasing``: within each ``by`` group the metric strictly decreases
   with n.
+* ``best_decreasing``: the best model, the one with the smallest
+  ``rank_metric`` (default: ``metric``) among the rows of ``rank_where``, has
+  ``metric`` strictly decreasing with n within each ``by`` group (default: one
+  group).  The ranking is fixed by ``rank_where`` alone, before the series is
+  looked at, so the gate cannot pick whichever model happens to converge.
 
 A gate with no matching records fails (a gate that cannot see anything
 must not pass), and so does one where a matching record lacks the metric.
@@ -38,6 +43,8 @@ GATE_TYPES = {
     "rel_diff_max": ({"metric": str, "a": dict, "b": dict, "max": float},
                      {"where": dict, "match": list}),
     "decreasing": ({"metric": str}, {"where": dict, "by": list}),
+    "best_decreasing": ({"metric": str, "rank_where": dict},
+                        {"where": dict, "by": list, "rank_metric": str}),
 }
 
 
@@ -78,12 +85,46 @@ def _pairs(df, gate):
     return merged, m, match
 
 
+def _decreasing(df, metric, by):
+    """(every group strictly decreasing in n, 'label: a > b > c; ...')."""
+    parts, ok = [], True
+    for label, g in _groups(df, by):
+        vals = g.sort_values("n")[metric].to_numpy()
+        ok &= bool(len(vals) >= 2 and np.all(np.diff(vals) < 0))
+        series = " > ".join(f"{v:.3g}" for v in vals)
+        parts.append(series if label == "all" else f"{label}: {series}")
+    return ok, "; ".join(parts)
+
+
+def _fmt_where(where):
+    return ", ".join(f"{k} = {v}" for k, v in where.items())
+
+
+def _best_decreasing(df_all, gate, result):
+    p = gate.params
+    metric, rank = p["metric"], p.get("rank_metric", p["metric"])
+    ranked = select(df_all, p["rank_where"])
+    if ranked.empty or rank not in ranked or ranked[rank].isna().all():
+        return {**result, "passed": False, "detail": "no records to rank the models by"}
+    best = ranked.loc[ranked[rank].idxmin(), "model"]
+    df = select(df_all, {**(p.get("where") or {}), "model": best})
+    if df.empty or metric not in df or df[metric].isna().any():
+        return {**result, "passed": False,
+                "detail": f"best model {best}: missing {metric} values"}
+    ok, detail = _decreasing(df, metric, p.get("by", []))
+    return {**result, "passed": ok,
+            "detail": f"best model by {rank} at {_fmt_where(p['rank_where'])}: {best}; "
+                      f"{metric} {detail}"}
+
+
 def evaluate(gate, df: pd.DataFrame) -> dict:
     """Evaluate one gate on a records DataFrame -> dict(name, passed, detail, ...)."""
     p = gate.params
     metric = p["metric"]
-    df = select(df, p.get("where"))
     result = {"name": gate.name, "type": gate.type, "why": gate.why}
+    if gate.type == "best_decreasing":
+        return _best_decreasing(df, gate, result)
+    df = select(df, p.get("where"))
     if df.empty or metric not in df:
         return {**result, "passed": False, "detail": "no records match this gate"}
     missing = int(df[metric].isna().sum())
@@ -91,22 +132,18 @@ def evaluate(gate, df: pd.DataFrame) -> dict:
         # a selected case without the value (e.g. no reference to compare with)
         return {**result, "passed": False,
                 "detail": f"{missing} of {len(df)} matching records have no {metric}"}
-    if gate.type in ("order_min", "decreasing"):
+    if gate.type == "decreasing":
+        ok, detail = _decreasing(df, metric, p.get("by", ["model", "layout"]))
+        return {**result, "passed": ok, "detail": detail}
+    if gate.type == "order_min":
         parts, ok = [], True
         for label, g in _groups(df, p.get("by", ["model", "layout"])):
             g = g.sort_values("n")
-            if gate.type == "order_min":
-                x = g["N"] if p.get("vs", "N") == "N" else 1.0 / g["dx"]
-                k = fit_order(x, g[metric])
-                good = bool(np.isfinite(k) and k >= p["min"])
-                parts.append(f"{label}: {k:.3f}")
-            else:
-                vals = g[metric].to_numpy()
-                good = bool(len(vals) >= 2 and np.all(np.diff(vals) < 0))
-                parts.append(f"{label}: " + " > ".join(f"{v:.3g}" for v in vals))
-            ok &= good
-        bound = f" (min {p['min']})" if gate.type == "order_min" else ""
-        return {**result, "passed": ok, "detail": "; ".join(parts) + bound}
+            x = g["N"] if p.get("vs", "N") == "N" else 1.0 / g["dx"]
+            k = fit_order(x, g[metric])
+            ok &= bool(np.isfinite(k) and k >= p["min"])
+            parts.append(f"{label}: {k:.3f}")
+        return {**result, "passed": ok, "detail": "; ".join(parts) + f" (min {p['min']})"}
     if gate.type == "max_value":
         worst = float(df[metric].max())
         return {**result, "passed": bool(worst <= p["max"]),

@@ -184,6 +184,42 @@ def test_best_max_gate_takes_the_best_row(tmp_path):
     assert not evaluate_all(s.gates, records_frame(rows))[0]["passed"]
 
 
+def test_best_decreasing_gate_ranks_first_then_checks_only_that_model(tmp_path):
+    """The issue's "for the best model, errors decreasing with resolution": the best
+    model is fixed by rank_where (here the smallest error at n = 20); another
+    model's clean convergence cannot make the gate pass."""
+    gate = """
+[[gates]]
+name = "best decreasing"
+type = "best_decreasing"
+why = "test"
+metric = "err_eq21"
+rank_where = { n = 20 }
+by = ["layout"]
+"""
+    s = load_suite(write(tmp_path, tiny_suite(gate=False) + gate))
+
+    def rows(best_series, other_series):
+        return [{"model": m, "n": n, "dim": 2, "layout": "uniform", "err_eq21": e,
+                 "status": "ok"}
+                for m, series in (("VISC-03", best_series), ("VISC-01", other_series))
+                for n, e in zip((10, 20, 40), series)]
+
+    res = evaluate_all(s.gates, records_frame(rows([0.3, 0.1, 0.05], [1.0, 0.5, 0.2])))[0]
+    assert res["passed"] and "VISC-03" in res["detail"] and "0.3 > 0.1 > 0.05" in res["detail"]
+    # VISC-03 is still the best at n = 20, but rises at n = 40: fails, although
+    # VISC-01 decreases
+    res = evaluate_all(s.gates, records_frame(rows([0.3, 0.1, 0.15], [1.0, 0.5, 0.2])))[0]
+    assert not res["passed"] and "VISC-03" in res["detail"]
+    # no rows at the ranking resolution: fails, never passes by default
+    res = evaluate_all(s.gates, records_frame([r for r in rows([0.3, 0.1, 0.05], [1, .5, .2])
+                                               if r["n"] != 20]))[0]
+    assert not res["passed"] and "no records to rank" in res["detail"]
+    bad = tiny_suite(gate=False) + gate.replace("rank_where = { n = 20 }\n", "")
+    with pytest.raises(SuiteError, match="missing key 'rank_where'"):
+        load_suite(write(tmp_path, bad, "bad.toml"))
+
+
 def test_gate_fails_when_a_matching_record_lacks_the_metric(tmp_path):
     """A missing value (e.g. no reference to compare with) must not be skipped silently."""
     text = TINY.replace('type = "less_than"', 'type = "best_max"').replace(
