@@ -126,6 +126,34 @@ def test_shifting_leaves_a_lattice_alone_and_regularises_disorder():
     assert spread(pos) < 0.7 * before
 
 
+def test_fickian_shift_per_unit_time_grows_with_n_in_units_of_dx():
+    """Lind's D = A h |u| dt: a particle moves A h |u| |grad C| per unit time, and
+    h |grad C| depends on the layout's shape only.  Rows sliding past each other
+    (every other row offset by 0.3 dx, as in Couette) at n and 2n therefore move
+    the same distance per unit time, twice as many dx at 2n: the shift's disorder
+    per unit flow time grows with resolution (README, Couette)."""
+    moved = {}
+    for n in (20, 40):
+        dx = 1.0 / n
+        h = 1.3 * dx
+        pos, _ = particles.lattice(n, 2, pad=0)
+        odd = np.round(pos[:, 1] / dx - 0.5).astype(int) % 2 == 1
+        pos[odd, 0] += 0.3 * dx
+        pos %= 1.0
+        nb = find_neighbours(pos, support_radius("cubic", h), period=(1.0, 1.0))
+        vel = np.zeros_like(pos)
+        vel[:, 0] = 1.0
+        fluid = np.ones(len(pos), dtype=bool)
+        dt = 1e-4
+        dr = shifting.shift_vectors(pos, vel, fluid, np.full(len(pos), dx * dx), h, dt,
+                                    2.0, np.inf, kernel="cubic", neighbours=nb)
+        per_time = np.linalg.norm(dr, axis=1) / dt
+        assert per_time.min() > 0.0                  # sliding rows are not a fixed point
+        moved[n] = (per_time.max(), per_time.max() / dx)
+    assert moved[40][0] == pytest.approx(moved[20][0], rel=1e-6)   # same distance ...
+    assert moved[40][1] == pytest.approx(2 * moved[20][1], rel=1e-6)  # ... twice the dx
+
+
 @pytest.mark.parametrize("amplitude", [0.0, 0.5])
 def test_second_order_carry_removes_the_anti_diffusion_of_the_first_order_one(amplitude):
     """The carried velocity against the field at the shifted position, for the
