@@ -122,8 +122,7 @@ def _load(path):
 
 
 def _report(suite, store, reports_dir):
-    from .gates import evaluate_all
-    from .analysis import records_frame
+    from .gates import evaluate_suite
     from .report import build_report
     from .runner import suite_meta, suite_records
 
@@ -131,7 +130,7 @@ def _report(suite, store, reports_dir):
     if not records:
         raise UserError(f"{suite.path}: no records in {store.root / suite.name}; "
                         f"run 'harness run {suite.path}' first")
-    gates = evaluate_all(suite.gates, records_frame(records))
+    gates = evaluate_suite(suite, records)
     out = Path(reports_dir) / suite.name
     return build_report(suite_meta(suite), records, gates, out)
 
@@ -223,8 +222,7 @@ def _report_all(args) -> int:
 
 
 def cmd_gate(args) -> int:
-    from .analysis import records_frame
-    from .gates import evaluate_all
+    from .gates import evaluate_suite
     from .runner import Store, suite_records
 
     if args.jobs < 1:
@@ -237,7 +235,7 @@ def cmd_gate(args) -> int:
     if not args.no_run:
         _run(suite, store, jobs=args.jobs, progress=False, dask=args.dask)
     records = suite_records(suite, store)
-    results = evaluate_all(suite.gates, records_frame(records))
+    results = evaluate_suite(suite, records)
     ok = _print_gates(results)
     print(f"{sum(r['passed'] for r in results)}/{len(results)} gates passed")
     return 0 if ok else EXIT_FAIL

@@ -16,11 +16,19 @@ Each gate type takes a ``metric`` (a record column) and a ``where`` filter
 * ``best_decreasing``: the best model, the one with the smallest
   ``rank_metric`` (default: ``metric``) among the rows of ``rank_where``, has
   ``metric`` strictly decreasing with n within each ``by`` group (default: one
-  group).  The ranking is fixed by ``rank_where`` alone, before the series is
-  looked at, so the gate cannot pick whichever model happens to converge.
+  group).  The ranking is fixed by ``rank_where`` alone, so the gate cannot pick
+  whichever model happens to converge.  With ``tie`` (relative), every model
+  whose rank value is within ``tie`` of the best counts as best, and each of
+  them must pass: a ranking inside the run-to-run spread is not a ranking.
 
 A gate with no matching records fails (a gate that cannot see anything
 must not pass), and so does one where a matching record lacks the metric.
+Given the suite's cases (``expected``, see :func:`expected_frame`), a gate
+also fails when a case it covers has no successful record: not yet run
+(incomplete, for every type) or failed (for every type but the two best-model
+ones, where a failed model is simply not a candidate; the best model's own
+series must still be complete).  A convergence series with a hole must not
+pass on the points that are left.
 """
 from __future__ import annotations
 
@@ -44,7 +52,7 @@ GATE_TYPES = {
                      {"where": dict, "match": list}),
     "decreasing": ({"metric": str}, {"where": dict, "by": list}),
     "best_decreasing": ({"metric": str, "rank_where": dict},
-                        {"where": dict, "by": list, "rank_metric": str}),
+                        {"where": dict, "by": list, "rank_metric": str, "tie": float}),
 }
 
 
@@ -65,6 +73,11 @@ def check_gate_spec(gtype: str, params: dict) -> None:
             raise GateError(f"{key} = {value!r}: expected {typ.__name__}")
     if params.get("vs", "N") not in ("N", "dx"):
         raise GateError(f"vs = {params['vs']!r}: expected 'N' or 'dx'")
+    if gtype == "best_decreasing" and "model" in params.get("where", {}):
+        raise GateError("where.model: best_decreasing chooses the model itself "
+                        "(restrict the candidates with rank_where)")
+    if params.get("tie", 0.0) < 0:
+        raise GateError(f"tie = {params['tie']!r}: expected >= 0")
 
 
 def _groups(df, by):
@@ -89,9 +102,15 @@ def _decreasing(df, metric, by):
     """(every group strictly decreasing in n, 'label: a > b > c; ...')."""
     parts, ok = [], True
     for label, g in _groups(df, by):
-        vals = g.sort_values("n")[metric].to_numpy()
-        ok &= bool(len(vals) >= 2 and np.all(np.diff(vals) < 0))
-        series = " > ".join(f"{v:.3g}" for v in vals)
+        g = g.sort_values("n")
+        vals = g[metric].to_numpy()
+        series = ", ".join(f"{v:.3g}" for v in vals)
+        if g["n"].duplicated().any():
+            # two rows at one n (variants the filter did not separate): no series
+            ok = False
+            series += " (several rows at one n: the gate's where/by do not give one series)"
+        else:
+            ok &= bool(len(vals) >= 2 and np.all(np.diff(vals) < 0))
         parts.append(series if label == "all" else f"{label}: {series}")
     return ok, "; ".join(parts)
 
@@ -100,30 +119,98 @@ def _fmt_where(where):
     return ", ".join(f"{k} = {v}" for k, v in where.items())
 
 
-def _best_decreasing(df_all, gate, result):
+def _best_decreasing(df_all, gate, result, expected):
     p = gate.params
     metric, rank = p["metric"], p.get("rank_metric", p["metric"])
     ranked = select(df_all, p["rank_where"])
-    if ranked.empty or rank not in ranked or ranked[rank].isna().all():
+    if ranked.empty or rank not in ranked:
         return {**result, "passed": False, "detail": "no records to rank the models by"}
-    best = ranked.loc[ranked[rank].idxmin(), "model"]
-    df = select(df_all, {**(p.get("where") or {}), "model": best})
-    if df.empty or metric not in df or df[metric].isna().any():
+    if ranked[rank].isna().any():
         return {**result, "passed": False,
-                "detail": f"best model {best}: missing {metric} values"}
-    ok, detail = _decreasing(df, metric, p.get("by", []))
-    return {**result, "passed": ok,
-            "detail": f"best model by {rank} at {_fmt_where(p['rank_where'])}: {best}; "
-                      f"{metric} {detail}"}
+                "detail": f"{int(ranked[rank].isna().sum())} of the records to rank by "
+                          f"have no {rank}"}
+    hole = _coverage(expected, p["rank_where"], allow_failed=True)
+    if hole:
+        return {**result, "passed": False, "detail": f"cannot rank yet: {hole}"}
+    by_model = ranked.groupby("model")[rank].min().sort_values()
+    best_value = float(by_model.iloc[0])
+    tie = p.get("tie", 0.0)
+    best = [m for m, v in by_model.items() if v <= best_value * (1.0 + tie)]
+    head = (f"best model by {rank} at {_fmt_where(p['rank_where'])}: {best[0]}"
+            if len(best) == 1 else
+            f"{', '.join(best)} within {tie:.0%} of the best {rank} at "
+            f"{_fmt_where(p['rank_where'])} (not ranked), each checked")
+    parts, ok = [], True
+    for model in best:
+        where = {**(p.get("where") or {}), "model": model}
+        df = select(df_all, where)
+        if df.empty or metric not in df or df[metric].isna().any():
+            ok = False
+            parts.append(f"{model}: no {metric} values")
+            continue
+        hole = _coverage(expected, where, allow_failed=False)
+        good, detail = _decreasing(df, metric, p.get("by", []))
+        ok &= good and not hole
+        parts.append(f"{model}: {detail}" + (f" ({hole})" if hole else ""))
+    return {**result, "passed": ok, "detail": f"{head}; {metric} " + "; ".join(parts)}
 
 
-def evaluate(gate, df: pd.DataFrame) -> dict:
-    """Evaluate one gate on a records DataFrame -> dict(name, passed, detail, ...)."""
-    p = gate.params
-    metric = p["metric"]
+def expected_frame(suite, records) -> pd.DataFrame:
+    """One row per case of the suite (its fields) with ``state``: "ok",
+    "failed" or "missing" from ``records`` (matched by case id)."""
+    from .cases.base import case_fields, case_id
+
+    state = {r.get("case_id"): r.get("status", "ok") for r in records}
+    rows = []
+    for case in suite.cases:
+        cid = case_id(case)
+        rows.append({**case_fields(case), "case_id": cid,
+                     "state": state.get(cid, "missing")})
+    return pd.DataFrame(rows)
+
+
+def _coverage(expected, where, allow_failed) -> str:
+    """'' if every suite case under ``where`` has a successful record, else why not."""
+    if expected is None or expected.empty:
+        return ""
+    exp = select(expected, where)
+    if exp.empty:
+        return ""
+    missing = exp[exp["state"] == "missing"]
+    failed = exp[(exp["state"] != "ok") & (exp["state"] != "missing")]
+    notes = []
+    if len(missing):
+        notes.append(f"incomplete: {len(missing)} of the {len(exp)} cases it covers have no "
+                     f"record yet ({_ids(missing)})")
+    if len(failed) and not allow_failed:
+        notes.append(f"{len(failed)} of the {len(exp)} cases it covers failed ({_ids(failed)})")
+    return "; ".join(notes)
+
+
+def _ids(frame, most=3):
+    ids = list(frame["case_id"])
+    return ", ".join(ids[:most]) + (f" and {len(ids) - most} more" if len(ids) > most else "")
+
+
+def evaluate(gate, df: pd.DataFrame, expected: pd.DataFrame | None = None) -> dict:
+    """Evaluate one gate on a records DataFrame -> dict(name, passed, detail, ...).
+
+    ``expected``: the suite's cases (:func:`expected_frame`); without it the
+    gate sees only the records it is given."""
     result = {"name": gate.name, "type": gate.type, "why": gate.why}
     if gate.type == "best_decreasing":
-        return _best_decreasing(df, gate, result)
+        return _best_decreasing(df, gate, result, expected)
+    out = _evaluate(gate, df, result)
+    hole = _coverage(expected, gate.params.get("where"),
+                     allow_failed=gate.type == "best_max")
+    if hole:
+        out = {**out, "passed": False, "detail": f"{out['detail']}; {hole}"}
+    return out
+
+
+def _evaluate(gate, df, result):
+    p = gate.params
+    metric = p["metric"]
     df = select(df, p.get("where"))
     if df.empty or metric not in df:
         return {**result, "passed": False, "detail": "no records match this gate"}
@@ -171,5 +258,12 @@ def evaluate(gate, df: pd.DataFrame) -> dict:
                       f"(limit {p['max']:.1e})"}
 
 
-def evaluate_all(gates, df) -> list[dict]:
-    return [evaluate(g, df) for g in gates]
+def evaluate_all(gates, df, expected=None) -> list[dict]:
+    return [evaluate(g, df, expected) for g in gates]
+
+
+def evaluate_suite(suite, records) -> list[dict]:
+    """The suite's gates on its records, against its full list of cases."""
+    from .analysis import records_frame
+
+    return evaluate_all(suite.gates, records_frame(records), expected_frame(suite, records))

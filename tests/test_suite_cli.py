@@ -184,40 +184,132 @@ def test_best_max_gate_takes_the_best_row(tmp_path):
     assert not evaluate_all(s.gates, records_frame(rows))[0]["passed"]
 
 
-def test_best_decreasing_gate_ranks_first_then_checks_only_that_model(tmp_path):
-    """The issue's "for the best model, errors decreasing with resolution": the best
-    model is fixed by rank_where (here the smallest error at n = 20); another
-    model's clean convergence cannot make the gate pass."""
-    gate = """
+BEST_DECREASING = """
 [[gates]]
 name = "best decreasing"
 type = "best_decreasing"
 why = "test"
 metric = "err_eq21"
 rank_where = { n = 20 }
-by = ["layout"]
 """
-    s = load_suite(write(tmp_path, tiny_suite(gate=False) + gate))
 
-    def rows(best_series, other_series):
-        return [{"model": m, "n": n, "dim": 2, "layout": "uniform", "err_eq21": e,
-                 "status": "ok"}
-                for m, series in (("VISC-03", best_series), ("VISC-01", other_series))
-                for n, e in zip((10, 20, 40), series)]
 
-    res = evaluate_all(s.gates, records_frame(rows([0.3, 0.1, 0.05], [1.0, 0.5, 0.2])))[0]
-    assert res["passed"] and "VISC-03" in res["detail"] and "0.3 > 0.1 > 0.05" in res["detail"]
-    # VISC-03 is still the best at n = 20, but rises at n = 40: fails, although
+def _series_rows(series, n=(10, 20, 40), **extra):
+    """Patch-like records: {model: [metric values at n...]}, optional rank values."""
+    return [{"model": m, "n": k, "dim": 2, "layout": "uniform", "err_eq21": e,
+             "status": "ok", **{key: vals[m][i] for key, vals in extra.items()}}
+            for m, values in series.items() for i, (k, e) in enumerate(zip(n, values))]
+
+
+def test_best_decreasing_gate_ranks_first_then_checks_only_that_model(tmp_path):
+    """The issue's "for the best model, errors decreasing with resolution": the best
+    model is fixed by rank_where (here the smallest error at n = 20); another
+    model's clean convergence cannot make the gate pass."""
+    s = load_suite(write(tmp_path, tiny_suite(gate=False) + BEST_DECREASING))
+    ok = {"VISC-03": [0.3, 0.1, 0.05], "VISC-01": [1.0, 0.5, 0.2]}
+    res = evaluate_all(s.gates, records_frame(_series_rows(ok)))[0]
+    assert res["passed"] and "VISC-03" in res["detail"] and "0.3, 0.1, 0.05" in res["detail"]
+    # VISC-03 is still the best at n = 20 but rises at n = 40: fails, although
     # VISC-01 decreases
-    res = evaluate_all(s.gates, records_frame(rows([0.3, 0.1, 0.15], [1.0, 0.5, 0.2])))[0]
+    rises = {"VISC-03": [0.3, 0.1, 0.15], "VISC-01": [1.0, 0.5, 0.2]}
+    res = evaluate_all(s.gates, records_frame(_series_rows(rises)))[0]
     assert not res["passed"] and "VISC-03" in res["detail"]
     # no rows at the ranking resolution: fails, never passes by default
-    res = evaluate_all(s.gates, records_frame([r for r in rows([0.3, 0.1, 0.05], [1, .5, .2])
-                                               if r["n"] != 20]))[0]
+    res = evaluate_all(s.gates, records_frame([r for r in _series_rows(ok) if r["n"] != 20]))[0]
     assert not res["passed"] and "no records to rank" in res["detail"]
-    bad = tiny_suite(gate=False) + gate.replace("rank_where = { n = 20 }\n", "")
+    bad = tiny_suite(gate=False) + BEST_DECREASING.replace("rank_where = { n = 20 }\n", "")
     with pytest.raises(SuiteError, match="missing key 'rank_where'"):
         load_suite(write(tmp_path, bad, "bad.toml"))
+    # the gate chooses the model itself: a model in where is a spec error
+    bad = tiny_suite(gate=False) + BEST_DECREASING + 'where = { model = "VISC-01" }\n'
+    with pytest.raises(SuiteError, match="where.model"):
+        load_suite(write(tmp_path, bad, "bad2.toml"))
+
+
+def test_best_decreasing_ranks_by_rank_metric_and_respects_where_and_ties(tmp_path):
+    gate = BEST_DECREASING + 'rank_metric = "rank"\nwhere = { layout = "uniform" }\n'
+    s = load_suite(write(tmp_path, tiny_suite(gate=False) + gate))
+    series = {"VISC-03": [0.3, 0.1, 0.15], "VISC-01": [1.0, 0.5, 0.2]}
+    # by err_eq21 VISC-03 would be best (and fail); by rank VISC-01 is, and passes
+    rank = {"VISC-03": [9, 9, 9], "VISC-01": [1, 1, 1]}
+    res = evaluate_all(s.gates, records_frame(_series_rows(series, rank=rank)))[0]
+    assert res["passed"] and "VISC-01" in res["detail"] and "VISC-03" not in res["detail"]
+    # where drops rows: a disordered row of VISC-01 that rises is not in its series
+    rows = _series_rows(series, rank=rank) + [
+        {"model": "VISC-01", "n": 40, "dim": 2, "layout": "disordered", "err_eq21": 9.0,
+         "rank": 1, "status": "ok"}]
+    assert evaluate_all(s.gates, records_frame(rows))[0]["passed"]
+    # a NaN rank value fails rather than dropping that model from the candidates
+    nan_rank = {"VISC-03": [9, float("nan"), 9], "VISC-01": [1, 1, 1]}
+    res = evaluate_all(s.gates, records_frame(_series_rows(series, rank=nan_rank)))[0]
+    assert not res["passed"] and "have no rank" in res["detail"]
+    # within the tie both count as best, and VISC-03's rise fails the gate
+    s_tie = load_suite(write(tmp_path, tiny_suite(gate=False) + gate + "tie = 0.15\n", "t.toml"))
+    close = {"VISC-03": [1.1, 1.1, 1.1], "VISC-01": [1, 1, 1]}
+    res = evaluate_all(s_tie.gates, records_frame(_series_rows(series, rank=close)))[0]
+    assert not res["passed"] and "not ranked" in res["detail"] and "VISC-03" in res["detail"]
+    apart = {"VISC-03": [1.2, 1.2, 1.2], "VISC-01": [1, 1, 1]}
+    assert evaluate_all(s_tie.gates, records_frame(_series_rows(series, rank=apart)))[0]["passed"]
+
+
+def test_gates_fail_on_a_series_with_a_hole_given_the_suites_cases(tmp_path):
+    """A case the gate covers that has not run yet, or failed, must not leave a
+    shorter series that passes on the points left (harness gate --no-run on an
+    unfinished store, a diverged run)."""
+    from harness.gates import evaluate_suite
+
+    gate = """
+[[gates]]
+name = "decreasing"
+type = "decreasing"
+why = "test"
+metric = "err_eq21"
+where = { layout = "uniform" }
+by = ["model"]
+"""
+    text = tiny_suite(gate=False).replace("n = [10, 20]", "n = [10, 20, 40]") + gate
+    s = load_suite(write(tmp_path, text))
+    ids = {(c.model, c.n, c.layout): cid for c, cid in zip(s.cases, s.ids())}
+
+    def records(values, status=None):
+        out = []
+        for (model, n, layout), cid in ids.items():
+            v = values[model][[10, 20, 40].index(n)]
+            if layout != "uniform" or v is None:
+                continue
+            out.append({"case_id": cid, "model": model, "n": n, "dim": 2, "layout": layout,
+                        "err_eq21": v, "status": (status or {}).get((model, n), "ok")})
+        return out
+
+    full = {"VISC-01": [0.4, 0.2, 0.1], "VISC-03": [0.3, 0.1, 0.05]}
+    assert evaluate_suite(s, records(full))[0]["passed"]
+    # without the suite's cases the old behaviour: two points pass
+    short = {"VISC-01": [0.4, 0.2, None], "VISC-03": [0.3, 0.1, 0.05]}
+    assert evaluate_all(s.gates, records_frame(records(short)))[0]["passed"]
+    res = evaluate_suite(s, records(short))[0]
+    assert not res["passed"] and "incomplete: 1 of the 6 cases" in res["detail"]
+    res = evaluate_suite(s, records(full, status={("VISC-01", 40): "failed"}))[0]
+    assert not res["passed"] and "1 of the 6 cases it covers failed" in res["detail"]
+    # a rising series and a duplicated n fail on their own
+    rises = {"VISC-01": [0.4, 0.2, 0.3], "VISC-03": [0.3, 0.1, 0.05]}
+    assert not evaluate_suite(s, records(rises))[0]["passed"]
+    dup = records(full) + [{**records(full)[0], "case_id": "x"}]
+    res = evaluate_all(s.gates, records_frame(dup))[0]
+    assert not res["passed"] and "several rows at one n" in res["detail"]
+
+
+def test_order_min_gate_fails_below_its_order():
+    from harness.gates import evaluate
+    from harness.suite import Gate
+
+    g = Gate(name="o", type="order_min", why="t", params={"metric": "e", "min": 1.9,
+                                                           "by": ["model"], "vs": "dx"})
+    rows = [{"model": "A", "n": n, "dx": 1.0 / n, "e": e, "status": "ok"}
+            for n, e in ((10, 1e-2), (20, 2.5e-3), (40, 6.25e-4))]
+    assert evaluate(g, records_frame(rows))["passed"]            # order 2
+    rows[2]["e"] = 1.25e-3                                        # order 1 at the end
+    res = evaluate(g, records_frame(rows))
+    assert not res["passed"] and "(min 1.9)" in res["detail"]
 
 
 def test_gate_fails_when_a_matching_record_lacks_the_metric(tmp_path):

@@ -111,8 +111,7 @@ def _mode(values) -> str:
 
 # ---------------------------------------------------------------- one suite
 def _build_suite(name: str, store, reports_dir: Path, files: list[Path]) -> SuiteEntry:
-    from ..analysis import records_frame
-    from ..gates import evaluate_all
+    from ..gates import evaluate_suite
     from ..provenance import provenance
     from ..runner import suite_meta, suite_records
     from ..suite import SuiteError, load_suite
@@ -140,7 +139,7 @@ def _build_suite(name: str, store, reports_dir: Path, files: list[Path]) -> Suit
         meta = suite_meta(suite)
         entry.suite_file = str(files[0])
         try:
-            entry.gates = evaluate_all(suite.gates, records_frame(records)) if records else []
+            entry.gates = evaluate_suite(suite, records) if records else []
         except Exception as exc:  # a gate that cannot be evaluated is a finding, not a crash
             notes.append(f"gates not evaluated: {type(exc).__name__}: {exc}")
     else:
