@@ -5,7 +5,7 @@ from pathlib import Path
 import pytest
 
 from harness.analysis import records_frame
-from harness.gates import evaluate_all
+from harness.gates import evaluate_suite
 from harness.report import build_report
 from harness.runner import Store, run_suite, suite_meta, suite_records
 from harness.suite import load_suite
@@ -22,7 +22,7 @@ def test_quick_flow_suite_gates_pass(name, tmp_path):
     summary = run_suite(suite, store, progress=False)
     assert not summary.failed, summary.failed
     records = suite_records(suite, store)
-    results = evaluate_all(suite.gates, records_frame(records))
+    results = evaluate_suite(suite, records)
     assert results and all(r["passed"] for r in results), results
     html = build_report(suite_meta(suite), records, results, tmp_path / "report")
     text = html.read_text()

@@ -116,8 +116,7 @@ def test_vertex_refines_extremum():
 def test_suite_gates_pass_on_committed_references(tmp_path, monkeypatch):
     # never build from a test: a missing reference must fail, not start icoFoam
     monkeypatch.setenv("HARNESS_OPENFOAM_DIR", str(tmp_path / "no-openfoam"))
-    from harness.analysis import records_frame
-    from harness.gates import evaluate_all
+    from harness.gates import evaluate_suite
     from harness.runner import Store, run_suite, suite_meta, suite_records
     from harness.suite import load_suite
 
@@ -130,7 +129,7 @@ def test_suite_gates_pass_on_committed_references(tmp_path, monkeypatch):
         assert not summary.failed, summary.failed
         recs = suite_records(suite, st)
         assert all(r["source"] == "committed reference" for r in recs)
-        results = evaluate_all(suite.gates, records_frame(recs))
+        results = evaluate_suite(suite, recs)
         assert results and all(r["passed"] for r in results), \
             [(r["name"], r["detail"]) for r in results if not r["passed"]]
         from harness.report.openfoam import build
