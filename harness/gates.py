@@ -180,10 +180,10 @@ def _coverage(expected, where, allow_failed) -> str:
     failed = exp[(exp["state"] != "ok") & (exp["state"] != "missing")]
     notes = []
     if len(missing):
-        notes.append(f"incomplete: {len(missing)} of the {len(exp)} cases it covers have no "
-                     f"record yet ({_ids(missing)})")
+        notes.append(f"incomplete: no record yet for {len(missing)} of the {len(exp)} cases "
+                     f"it covers ({_ids(missing)})")
     if len(failed) and not allow_failed:
-        notes.append(f"{len(failed)} of the {len(exp)} cases it covers failed ({_ids(failed)})")
+        notes.append(f"failed: {len(failed)} of the {len(exp)} cases it covers ({_ids(failed)})")
     return "; ".join(notes)
 
 

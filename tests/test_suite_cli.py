@@ -287,9 +287,9 @@ by = ["model"]
     short = {"VISC-01": [0.4, 0.2, None], "VISC-03": [0.3, 0.1, 0.05]}
     assert evaluate_all(s.gates, records_frame(records(short)))[0]["passed"]
     res = evaluate_suite(s, records(short))[0]
-    assert not res["passed"] and "incomplete: 1 of the 6 cases" in res["detail"]
+    assert not res["passed"] and "incomplete: no record yet for 1 of the 6 cases" in res["detail"]
     res = evaluate_suite(s, records(full, status={("VISC-01", 40): "failed"}))[0]
-    assert not res["passed"] and "1 of the 6 cases it covers failed" in res["detail"]
+    assert not res["passed"] and "failed: 1 of the 6 cases it covers" in res["detail"]
     # a rising series and a duplicated n fail on their own
     rises = {"VISC-01": [0.4, 0.2, 0.3], "VISC-03": [0.3, 0.1, 0.05]}
     assert not evaluate_suite(s, records(rises))[0]["passed"]
