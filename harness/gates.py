@@ -99,7 +99,7 @@ def _pairs(df, gate):
 
 
 def _decreasing(df, metric, by):
-    """(every group strictly decreasing in n, 'label: a > b > c; ...')."""
+    """(every group strictly decreasing in n, 'label: a, b, c; ...' in order of n)."""
     parts, ok = [], True
     for label, g in _groups(df, by):
         g = g.sort_values("n")
