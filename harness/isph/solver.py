@@ -141,6 +141,12 @@ class Solver:
         """The steps that ``state.wall_s`` covers."""
         return int(self.state.step) - self._untimed_steps
 
+    @property
+    def cpu_per_step(self) -> float:
+        """CPU seconds per step over the steps ``state.cpu_s`` covers (NaN: none)."""
+        steps = int(self.state.step) - int(self.state.cpu_from_step)
+        return self.state.cpu_s / steps if steps > 0 else float("nan")
+
     # ------------------------------------------------------------ helpers
     def _neighbours(self, pos):
         t0 = time.perf_counter()
@@ -351,9 +357,10 @@ class Solver:
         """
         n_steps = int(round(t_end / self.dt))
         while self.state.step < n_steps:
-            t_step = time.perf_counter()
+            t_step, c_step = time.perf_counter(), time.process_time()
             self.step()
             self.state.wall_s += time.perf_counter() - t_step
+            self.state.cpu_s += time.process_time() - c_step
             if (self.checkpoint is not None and self.checkpoint_every
                     and self.state.step % self.checkpoint_every == 0):
                 t0 = time.perf_counter()

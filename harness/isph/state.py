@@ -27,6 +27,13 @@ class FlowState:
     series: dict = field(default_factory=dict)
     #: solver wall time spent on this run so far, over every resumed leg
     wall_s: float = 0.0
+    #: the solver process's CPU time (all its threads) over the steps from
+    #: ``cpu_from_step`` on; unlike wall_s, a paused or out-competed process does
+    #: not inflate it
+    cpu_s: float = 0.0
+    #: the step CPU timing began: 0, or the step of a checkpoint written before
+    #: cpu_s existed (the legs before it were not CPU-timed)
+    cpu_from_step: int = 0
 
     def __post_init__(self):
         self.pos = np.ascontiguousarray(self.pos, dtype=np.float64)
@@ -50,7 +57,8 @@ class FlowState:
             series = {f"series_{k}": np.asarray(v) for k, v in self.series.items()}
             np.savez(tmp, pos=self.pos, velocity=self.velocity, is_wall=self.is_wall,
                      pressure=self.pressure, t=self.t, step=self.step,
-                     density_ref=self.density_ref, wall_s=self.wall_s, **series)
+                     density_ref=self.density_ref, wall_s=self.wall_s, cpu_s=self.cpu_s,
+                     cpu_from_step=self.cpu_from_step, **series)
             os.replace(tmp, path)
         except BaseException:
             Path(tmp).unlink(missing_ok=True)
@@ -65,4 +73,7 @@ class FlowState:
                        pressure=z["pressure"], t=float(z["t"]), step=int(z["step"]),
                        density_ref=z["density_ref"], series=series,
                        # checkpoints written before wall_s existed: the legs before are lost
-                       wall_s=float(z["wall_s"]) if "wall_s" in z.files else 0.0)
+                       wall_s=float(z["wall_s"]) if "wall_s" in z.files else 0.0,
+                       cpu_s=float(z["cpu_s"]) if "cpu_s" in z.files else 0.0,
+                       cpu_from_step=(int(z["cpu_from_step"]) if "cpu_s" in z.files
+                                      else int(z["step"])))
