@@ -377,10 +377,12 @@ def test_checkpoint_resume_equals_uninterrupted_run(tmp_path):
     second = Solver.resume(cfg, taylor_green_state(16), ck, checkpoint_every=10)
     assert second.state.step == 10
     leg1 = second.state.wall_s                   # the first leg's wall time, carried over
-    cpu1 = second.state.cpu_s                    # and its CPU time
-    assert leg1 > 0 and cpu1 > 0 and second.state.cpu_from_step == 0
+    cpu1 = second.state.cpu_s                    # and its CPU and phase times
+    ppe1 = second.timers["ppe_solve"]
+    assert leg1 > 0 and cpu1 > 0 and ppe1 > 0 and second.state.timers_from_step == 0
     second.run(20 * second.dt)
     assert second.state.wall_s > leg1 and second.state.cpu_s > cpu1
+    assert second.timers["ppe_solve"] > ppe1
     assert second.cpu_per_step == pytest.approx(second.state.cpu_s / 20)
     a, b = full.state, second.state
     assert b.step == 20 and a.t == pytest.approx(b.t, rel=1e-14)
@@ -391,23 +393,40 @@ def test_checkpoint_resume_equals_uninterrupted_run(tmp_path):
 
 
 def test_cpu_time_of_a_checkpoint_older_than_cpu_timing_counts_from_its_step(tmp_path):
-    """A checkpoint written before cpu_s existed (the cylinder's step-3,000 ones): the CPU
-    time per step is taken over the steps after it, never divided by steps it did not
-    time; the wall time of the older legs is still carried."""
+    """A checkpoint written before CPU and phase timers were checkpointed (the cylinder's
+    step-3,000 ones): the CPU time per step is taken over the steps after it, never
+    divided by steps it did not time; the wall time of the older legs is still carried."""
     cfg = tg_config(16, amg_every=5)
     ck = tmp_path / "ck.npz"
     first = Solver(cfg, taylor_green_state(16), checkpoint=ck, checkpoint_every=5)
     first.run(5 * first.dt)
     with np.load(ck) as z:
-        old = {k: z[k] for k in z.files if k not in ("cpu_s", "cpu_from_step")}
+        old = {k: z[k] for k in z.files
+               if k not in ("cpu_s", "timers_from_step") and not k.startswith("timer_")}
     np.savez(ck, **old)
     second = Solver.resume(cfg, taylor_green_state(16), ck, checkpoint_every=5)
-    assert second.state.cpu_s == 0.0 and second.state.cpu_from_step == 5
+    assert second.state.cpu_s == 0.0 and second.state.timers_from_step == 5
+    assert not second.timers
     assert np.isnan(second.cpu_per_step)
     second.run(10 * second.dt)
     assert second.state.cpu_s > 0
     assert second.cpu_per_step == pytest.approx(second.state.cpu_s / 5)
     assert second.state.wall_s > float(old["wall_s"]) > 0
+
+
+def test_record_costs_cover_the_same_steps():
+    """The record's CPU time per step is measured over the run's steps, and the phase
+    totals fit inside the steps' wall time."""
+    from harness.cases.isph_common import solver_metrics
+
+    s = Solver(tg_config(16), taylor_green_state(16))
+    s.run(10 * s.dt)
+    rec = solver_metrics(s, s.state.wall_s)
+    assert rec["timers_from_step"] == 0 and rec["steps"] == 10
+    assert 0 < rec["time_cpu_per_step_s"]
+    phases = sum(v for k, v in rec.items() if k.startswith("time_") and k.endswith("_s")
+                 and k not in ("time_per_step_s", "time_cpu_per_step_s"))
+    assert 0 < phases <= s.state.wall_s
 
 
 def test_blow_up_is_detected_with_reason_and_step():

@@ -135,11 +135,12 @@ def solver_metrics(solver, wall) -> dict:
         # solver_wall_s is the time inside the steps (no checkpoints, no probes)
         "resumed_at_step": solver.resumed_at_step,
         "time_per_step_s": float(wall / max(solver.timed_steps, 1)),
-        # CPU seconds per step, not inflated by a pause or a busy machine; from
-        # cpu_from_step on (> 0: resumed from a checkpoint older than CPU timing)
-        "cpu_per_step_s": (float(solver.cpu_per_step)
-                           if np.isfinite(solver.cpu_per_step) else None),
-        "cpu_from_step": int(solver.state.cpu_from_step),
+        # CPU seconds per step, not inflated by a pause or a busy machine; it and
+        # the time_<phase>_s totals cover the steps from timers_from_step on (> 0:
+        # resumed from a checkpoint written before they were checkpointed)
+        "time_cpu_per_step_s": (float(solver.cpu_per_step)
+                                if np.isfinite(solver.cpu_per_step) else None),
+        "timers_from_step": int(solver.state.timers_from_step),
         "threads": int(numba.get_num_threads()),
         "ppe_iterations_mean": float(np.mean(s["ppe_iterations"])) if s["ppe_iterations"] else 0.0,
         "ppe_residual_max": float(np.max(s["ppe_residual"])) if s["ppe_residual"] else 0.0,

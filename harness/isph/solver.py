@@ -113,7 +113,8 @@ class Solver:
         self.series_every = max(1, int(series_every))
         self.pressure_solver = ppe.PressureSolver(config.ppe_rtol, config.ppe_maxiter,
                                                   config.amg_every, config.ppe_amg)
-        self.timers = defaultdict(float)
+        # the state's own dict, so a checkpoint carries the phase times of every leg
+        self.timers = state.timers = defaultdict(float, state.timers)
         self._nb = None
         self._clipped = 0.0
         self._ppe_iterations, self._ppe_residual = 0, 0.0
@@ -144,7 +145,7 @@ class Solver:
     @property
     def cpu_per_step(self) -> float:
         """CPU seconds per step over the steps ``state.cpu_s`` covers (NaN: none)."""
-        steps = int(self.state.step) - int(self.state.cpu_from_step)
+        steps = int(self.state.step) - int(self.state.timers_from_step)
         return self.state.cpu_s / steps if steps > 0 else float("nan")
 
     # ------------------------------------------------------------ helpers

@@ -28,12 +28,14 @@ class FlowState:
     #: solver wall time spent on this run so far, over every resumed leg
     wall_s: float = 0.0
     #: the solver process's CPU time (all its threads) over the steps from
-    #: ``cpu_from_step`` on; unlike wall_s, a paused or out-competed process does
-    #: not inflate it
+    #: ``timers_from_step`` on; unlike wall_s, a paused or out-competed process
+    #: does not inflate it
     cpu_s: float = 0.0
-    #: the step CPU timing began: 0, or the step of a checkpoint written before
-    #: cpu_s existed (the legs before it were not CPU-timed)
-    cpu_from_step: int = 0
+    #: per-phase wall seconds (neighbours, viscous, ppe_solve, ...) over the same steps
+    timers: dict = field(default_factory=dict)
+    #: the step CPU and phase timing began: 0, or the step of a checkpoint written
+    #: before they were checkpointed (the legs before it are not in them)
+    timers_from_step: int = 0
 
     def __post_init__(self):
         self.pos = np.ascontiguousarray(self.pos, dtype=np.float64)
@@ -55,10 +57,11 @@ class FlowState:
         os.close(fd)
         try:
             series = {f"series_{k}": np.asarray(v) for k, v in self.series.items()}
+            timers = {f"timer_{k}": float(v) for k, v in self.timers.items()}
             np.savez(tmp, pos=self.pos, velocity=self.velocity, is_wall=self.is_wall,
                      pressure=self.pressure, t=self.t, step=self.step,
                      density_ref=self.density_ref, wall_s=self.wall_s, cpu_s=self.cpu_s,
-                     cpu_from_step=self.cpu_from_step, **series)
+                     timers_from_step=self.timers_from_step, **series, **timers)
             os.replace(tmp, path)
         except BaseException:
             Path(tmp).unlink(missing_ok=True)
@@ -74,6 +77,9 @@ class FlowState:
                        density_ref=z["density_ref"], series=series,
                        # checkpoints written before wall_s existed: the legs before are lost
                        wall_s=float(z["wall_s"]) if "wall_s" in z.files else 0.0,
+                       # and before CPU and phase timers: they count from its step
                        cpu_s=float(z["cpu_s"]) if "cpu_s" in z.files else 0.0,
-                       cpu_from_step=(int(z["cpu_from_step"]) if "cpu_s" in z.files
-                                      else int(z["step"])))
+                       timers={k[len("timer_"):]: float(z[k]) for k in z.files
+                               if k.startswith("timer_")},
+                       timers_from_step=(int(z["timers_from_step"]) if "cpu_s" in z.files
+                                         else int(z["step"])))

@@ -40,7 +40,7 @@ OF_METRICS = [("err_u_min_of", "Err = |u_min - u_min,OpenFOAM|"),
               ("of_v_rms", "RMS dev. from OpenFOAM, v(x, 0.5)"),
               ("of_speed_rms", "RMS dev. from OpenFOAM, |u| on the grid")]
 COST = [("solver_wall_s", "wall time (s)"), ("time_per_step_s", "time per step (s)"),
-        ("cpu_per_step_s", "CPU per step (s)"),
+        ("time_cpu_per_step_s", "CPU per step (s)"),
         ("steady_time", "steady at t"), ("wall_reflections", "wall reflections"),
         ("shift_clipped_mean", "fraction of shifts at the clip")]
 PAPER = {

@@ -44,7 +44,7 @@ PEERS = {"taylor_green": "PySPH's ISPH scheme (shifting every step): 50^2 decay-
 
 
 EXTRA = [("solver_wall_s", "solver wall time (s)"), ("time_per_step_s", "time per step (s)"),
-         ("cpu_per_step_s", "CPU per step (s)"),
+         ("time_cpu_per_step_s", "CPU per step (s)"),
          ("shift_number", "shift diffusion number A U dt / h"),
          ("shift_clipped_mean", "fraction of shifts at the clip")]
 
