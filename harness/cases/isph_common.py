@@ -142,6 +142,9 @@ def solver_metrics(solver, wall) -> dict:
                                 if np.isfinite(solver.cpu_per_step) else None),
         "timers_from_step": int(solver.state.timers_from_step),
         "threads": int(numba.get_num_threads()),
+        # over the series' steps (every series_every-th); with series_every = amg_every
+        # (the cavity's 10) those are the steps furthest from an AMG rebuild, so this
+        # overstates the mean over all steps (cylinder, dx = 0.005: 27.5 against 24.7)
         "ppe_iterations_mean": float(np.mean(s["ppe_iterations"])) if s["ppe_iterations"] else 0.0,
         "ppe_residual_max": float(np.max(s["ppe_residual"])) if s["ppe_residual"] else 0.0,
         "max_div_final": float(s["max_div"][-1]) if s["max_div"] else float("nan"),

@@ -3,6 +3,13 @@
 Run:  pytest -m bench tests/benchmarks/test_bench_isph.py --benchmark-enable -s
 n = 100 and 200 particles per side: 10k and 40k fluid particles (plus walls).
 The goal of the ISPH issue: <= 60 ms per step at 40k on this 2-core machine.
+
+``test_isph_step_developed`` times the step the dx = 0.005 cylinder campaign takes
+(its case's configuration: A = 20, the CFL step, one wall-pressure sweep, so two PPE
+solves) after 100 untimed steps from rest.  By then a step needs about 19 CG
+iterations (both solves); the campaign at t = 4.9 needs about 25 (40 PPE systems
+captured there), so this still understates the campaign's step, by less than the
+lattice-start benchmark does.  Run both in one session and read their ratio.
 """
 import numpy as np
 import pytest
@@ -29,5 +36,32 @@ def test_isph_step(benchmark, n, model):
     benchmark.extra_info.update({f"{k}_s": v for k, v in per_phase.items()})
     benchmark.extra_info["fluid_particles"] = int((~wall).sum())
     print(f"\nn={n} {model}: {benchmark.stats.stats.median * 1e3:.1f} ms/step; "
+          + ", ".join(f"{k} {v * 1e3:.1f} ms" for k, v in sorted(per_phase.items(),
+                                                                 key=lambda kv: -kv[1])))
+
+
+@pytest.mark.parametrize("n", [100, 200])
+def test_isph_step_developed(benchmark, n):
+    from harness.cases.cavity import CavityCase, reflect_into, wall_geometry
+    from harness.cases.isph_common import config_for
+
+    pos, vel, wall = cavity_layout(n, cylinder=True)
+    # the campaign case's own solver configuration (shifting, alpha, CFL step)
+    case = CavityCase(model="VISC-04", n=n, re=1000.0, cylinder=True, wall_pressure_sweeps=1)
+    cfg = config_for(case, nu=1.0 / case.re, u_ref=1.0)
+    solver = Solver(cfg, initial_state(pos, vel, wall), series_every=1,
+                    constraint=reflect_into(True), wall_geometry=wall_geometry(True))
+    for _ in range(100):
+        solver.step()
+    solver.timers.clear()
+    start = len(solver.state.series["ppe_iterations"])
+    steps = 20
+    benchmark.pedantic(solver.step, rounds=steps, iterations=1)
+    per_phase = {k: v / steps for k, v in solver.timers.items()}
+    iters = float(np.mean(solver.state.series["ppe_iterations"][start:]))
+    benchmark.extra_info.update({f"{k}_s": v for k, v in per_phase.items()})
+    benchmark.extra_info.update(fluid_particles=int((~wall).sum()), cg_iterations=iters)
+    print(f"\nn={n} cylinder, developed, one sweep: {benchmark.stats.stats.median * 1e3:.1f}"
+          f" ms/step, {iters:.1f} CG iterations per step; "
           + ", ".join(f"{k} {v * 1e3:.1f} ms" for k, v in sorted(per_phase.items(),
                                                                  key=lambda kv: -kv[1])))
