@@ -490,6 +490,14 @@ def _series_note(g, columns) -> str:
             "a variant to compare at one n): " + ". ".join(parts) + ".")
 
 
+def _timing_notes(g) -> list[str]:
+    """Why a case's timings are blank (a record's ``timing_note``)."""
+    if "timing_note" not in g:
+        return []
+    return [f"No timings for {r.model} at n = {int(r.n)}: {r.timing_note}."
+            for r in g.dropna(subset=["timing_note"]).itertuples()]
+
+
 def _flow_section(g, cylinder, re, out_dir, failed=(), extra=None, series_settings=()):
     name = ("Cavity with a cylinder" if cylinder else "Lid-driven cavity") + f", Re = {re:g}"
     for k, v in (extra or {}).items():
@@ -515,7 +523,8 @@ def _flow_section(g, cylinder, re, out_dir, failed=(), extra=None, series_settin
                            + (_hugging_note(sorted(g["n"].unique())) if cylinder else ""),
                            "Wall times are of one process; cases ran two at a time on a "
                            "2-core machine, so they are comparable within a suite only "
-                           "roughly."] + ([_series_note(g, moving)] if moving else [])})
+                           "roughly."] + ([_series_note(g, moving)] if moving else [])
+                          + _timing_notes(g)})
     orders = orders_block(g, metrics, "Convergence orders")
     if orders:
         blocks.append(orders)
