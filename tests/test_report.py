@@ -223,3 +223,12 @@ def test_a_setting_fixed_at_each_resolution_is_part_of_the_series_not_a_variant(
     assert len(cyl) == 20 and _fixed_per_n(cyl, "wall_pressure_sweeps")
     re100 = _defined_cases({"path": str(suites / "cavity_re100.toml")}, None)
     assert not _fixed_per_n(re100, "wall_ghost")
+
+
+def test_log_axis_minor_labels_only_at_two_and_five():
+    """The Err figures' minor ticks: labelled at 2 and 5 per decade, so they do not collide."""
+    from harness.report.cavity import _two_and_five
+
+    assert [_two_and_five(x, None) for x in (2000.0, 3000.0, 4000.0, 5000.0, 20000.0)] == \
+        ["2e3", "", "", "5e3", "2e4"]
+    assert _two_and_five(0.0, None) == ""

@@ -21,6 +21,7 @@ import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
+from matplotlib.ticker import FuncFormatter  # noqa: E402
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
@@ -330,6 +331,15 @@ def _fig_lines(g, refs, cylinder, re, out_dir, tag):
                             "; no OpenFOAM reference, so no enlarged panels."))]
 
 
+def _two_and_five(x, _pos) -> str:
+    """A log axis's minor-tick label at 2 and 5 times a power of ten, else none."""
+    if x <= 0:
+        return ""
+    exp = int(np.floor(np.log10(x) + 1e-9))
+    lead = x / 10.0**exp
+    return f"{lead:.0f}e{exp}" if round(lead) in (2, 5) and abs(lead - round(lead)) < 1e-6 else ""
+
+
 def _fig_err(g, refs, cylinder, out_dir, tag):
     key = "err_u_min_of" if cylinder else "err_u_min"
     if key not in g or g[key].isna().all():
@@ -363,6 +373,9 @@ def _fig_err(g, refs, cylinder, out_dir, tag):
     ax_u.set_xlabel("N (fluid particles; OpenFOAM: cells)")
     ax_u.set_ylabel("u_min on x = 0.5 (signed)")
     ax_u.grid(True, which="both", alpha=0.3)
+    for a in (ax, ax_u):
+        # matplotlib labels every minor tick of a short log axis, and they collide
+        a.xaxis.set_minor_formatter(FuncFormatter(_two_and_five))
     ax_u.legend(frameon=False, fontsize=8)
     fig_no = "14" if cylinder else "10"
     ref_text = ("the finest committed OpenFOAM mesh (OpenFOAM's own points: its coarser "
