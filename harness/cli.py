@@ -274,7 +274,8 @@ def cmd_list(args) -> int:
 
 
 def _progress(checkpoint: Path, case) -> str:
-    """How far an unfinished long case got: its checkpoint's step and time."""
+    """How far an unfinished long case got: its checkpoint's step and time, and, when
+    the checkpoint carries CPU time, the CPU time it has left at its pace so far."""
     if not checkpoint.is_file():
         return ""
     import numpy as np
@@ -282,10 +283,18 @@ def _progress(checkpoint: Path, case) -> str:
     try:
         with np.load(checkpoint) as z:
             step, t = int(z["step"]), float(z["t"])
+            cpu = (float(z["cpu_s"]), int(z["timers_from_step"])) if "cpu_s" in z.files else None
     except Exception as exc:  # a checkpoint that cannot be read is reported, not fatal
         return f"  (checkpoint {checkpoint} unreadable: {exc})"
     t_end = getattr(case, "t_end", None)
-    return f"  (checkpoint at step {step}, t = {t:g}" + (f" of {t_end:g})" if t_end else ")")
+    left = ""
+    if t_end and cpu is not None and step > cpu[1] and t > 0:
+        per_step = cpu[0] / (step - cpu[1])
+        steps_left = max(round((t_end - t) / (t / step)), 0)
+        left = (f"; {per_step:.2g} s of CPU per step, about "
+                f"{steps_left * per_step / 3600:.1f} h of CPU left")
+    return (f"  (checkpoint at step {step}, t = {t:g}" + (f" of {t_end:g}" if t_end else "")
+            + left + ")")
 
 
 def cmd_compare(args) -> int:

@@ -398,3 +398,10 @@ def test_list_shows_how_far_an_unfinished_case_got(tmp_path, capsys):
     out = capsys.readouterr().out.splitlines()
     assert out[0] == f"missing  {cid}  (checkpoint at step 1234, t = 2.5 of 10)"
     assert out[1].startswith(f"missing  {bad}  (checkpoint ") and "unreadable" in out[1]
+    # a checkpoint with CPU time: its pace and what is left (0.5 s per step over the
+    # 1000 steps timed; 3702 steps of dt = 2.5 / 1234 to t = 10: 1851 s)
+    np.savez(ck / f"{cid}.npz", step=1234, t=2.5, cpu_s=500.0, timers_from_step=234)
+    assert cli.main(["list", str(path), "--store", str(tmp_path / "st")]) == 0
+    out = capsys.readouterr().out.splitlines()
+    assert out[0] == (f"missing  {cid}  (checkpoint at step 1234, t = 2.5 of 10; "
+                      "0.5 s of CPU per step, about 0.5 h of CPU left)")
