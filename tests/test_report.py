@@ -232,3 +232,14 @@ def test_log_axis_minor_labels_only_at_two_and_five():
     assert [_two_and_five(x, None) for x in (2000.0, 3000.0, 4000.0, 5000.0, 20000.0)] == \
         ["2e3", "", "", "5e3", "2e4"]
     assert _two_and_five(0.0, None) == ""
+
+
+def test_table_html_is_the_same_for_the_same_table():
+    """A rebuilt page must not change when its numbers do not (pandas' random uuid)."""
+    import pandas as pd
+
+    from harness.report.common import table_html
+
+    df = pd.DataFrame({"err": [1e-3, 2e-4], "model": ["VISC-01", "VISC-03"]})
+    assert table_html(df) == table_html(df.copy())
+    assert table_html(df) != table_html(df.assign(err=[1e-3, 3e-4]))

@@ -19,6 +19,7 @@ calls :func:`write_page`.
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import re
 from pathlib import Path
 
@@ -65,6 +66,10 @@ def table_html(df: pd.DataFrame, sci=None, fixed=None, index: bool = True,
     if not index:
         st = st.hide(axis="index")
     st = st.set_table_attributes('class="data"')
+    # pandas names the table's CSS ids with a random uuid; one from the content keeps a
+    # rebuilt page identical when its numbers are (no churn in the committed reports)
+    key = df.to_csv() + repr(sci) + repr(fixed) + repr(index) + repr(row_styles is not None)
+    st = st.set_uuid(hashlib.sha1(key.encode()).hexdigest()[:10])
     return st.to_html()
 
 
