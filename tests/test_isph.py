@@ -416,7 +416,8 @@ def test_cpu_time_of_a_checkpoint_older_than_cpu_timing_counts_from_its_step(tmp
 
 def test_record_costs_cover_the_same_steps():
     """The record's CPU time per step is measured over the run's steps, and the phase
-    totals fit inside the steps' wall time."""
+    totals fit inside the steps' wall time (the set-up's neighbour search for the
+    reference density is not a step's; checkpoint writes are timed outside the steps)."""
     from harness.cases.isph_common import solver_metrics
 
     s = Solver(tg_config(16), taylor_green_state(16))
@@ -425,7 +426,7 @@ def test_record_costs_cover_the_same_steps():
     assert rec["timers_from_step"] == 0 and rec["steps"] == 10
     assert 0 < rec["time_cpu_per_step_s"]
     phases = sum(v for k, v in rec.items() if k.startswith("time_") and k.endswith("_s")
-                 and k not in ("time_per_step_s", "time_cpu_per_step_s"))
+                 and k not in ("time_per_step_s", "time_cpu_per_step_s", "time_checkpoint_s"))
     assert 0 < phases <= s.state.wall_s
 
 

@@ -123,7 +123,10 @@ class Solver:
         # a checkpoint from before wall_s existed: the steps before it were not timed
         self._untimed_steps = self.resumed_at_step if state.step and state.wall_s == 0.0 else 0
         if state.density_ref is None:
+            before = self.timers["neighbours"]
             state.density_ref = self._density(state.pos, self._neighbours(state.pos))
+            # set-up, not a step: the phase timers add up to the steps' wall time
+            self.timers["neighbours"] = before
         for key in SERIES:
             state.series.setdefault(key, [])
         self.fluid = state.fluid
