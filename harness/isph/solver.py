@@ -123,10 +123,8 @@ class Solver:
         # a checkpoint from before wall_s existed: the steps before it were not timed
         self._untimed_steps = self.resumed_at_step if state.step and state.wall_s == 0.0 else 0
         if state.density_ref is None:
-            before = self.timers["neighbours"]
-            state.density_ref = self._density(state.pos, self._neighbours(state.pos))
-            # set-up, not a step: the phase timers add up to the steps' wall time
-            self.timers["neighbours"] = before
+            # set-up, not a step: untimed, so the phase timers add up to the steps' wall time
+            state.density_ref = self._density(state.pos, self._neighbours(state.pos, timed=False))
         for key in SERIES:
             state.series.setdefault(key, [])
         self.fluid = state.fluid
@@ -152,10 +150,11 @@ class Solver:
         return self.state.cpu_s / steps if steps > 0 else float("nan")
 
     # ------------------------------------------------------------ helpers
-    def _neighbours(self, pos):
+    def _neighbours(self, pos, timed=True):
         t0 = time.perf_counter()
         nb = find_neighbours(pos, self.radius, period=self.per if self.periodic else None)
-        self.timers["neighbours"] += time.perf_counter() - t0
+        if timed:
+            self.timers["neighbours"] += time.perf_counter() - t0
         return nb
 
     def _density(self, pos, nb):
