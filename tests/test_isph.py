@@ -61,6 +61,28 @@ def test_ppe_matrix_is_minus_the_visc01_laplacian():
     assert abs(a - a.T).max() < 1e-12 * abs(a).max()  # symmetric: CG applies
 
 
+def test_ppe_matrices_hold_no_pairs_of_the_neighbour_skin():
+    """The solver's neighbour lists reach a skin beyond the kernel support; the PPE
+    matrices built from them are the ones built from the bare support (the same
+    operator) and store none of the skin's zero pairs, which the AMG smoother would
+    otherwise sweep over."""
+    pos, wall, dx = channel(20)
+    pos = pos.copy()
+    fluid = ~wall
+    pos[fluid] += np.random.default_rng(3).uniform(-0.2, 0.2, (int(fluid.sum()), 2)) * dx
+    h = 1.3 * dx
+    vol = np.full(len(pos), dx * dx)
+    kc = kernel_constants(kernel_id("cubic"), h, 2)
+    built = {}
+    for skin in (0.0, 0.2):
+        nb = find_neighbours(pos, support_radius("cubic", h) + skin * dx, period=(1.0, 0.0))
+        built[skin] = ppe.assemble(pos, vol, wall, kc, (0.01 * h) ** 2, nb, nb.period)
+    for m_bare, m_skin in zip(built[0.0][:2], built[0.2][:2]):
+        assert m_skin.nnz == m_bare.nnz and (m_skin.data != 0).all()
+        # the diagonal sums the same pairs in another order: round-off
+        assert abs(m_skin - m_bare).max() <= 1e-14 * abs(m_bare).max()
+
+
 def channel(n=20):
     """The channel cases' layout: fluid on [0,1) x (0,1) periodic in x, wall layers
     below y = 0 and above y = 1."""
