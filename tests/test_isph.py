@@ -388,7 +388,8 @@ def tg_config(n, **kw):
 
 
 def test_checkpoint_resume_equals_uninterrupted_run(tmp_path):
-    cfg = tg_config(16, amg_every=5)
+    # renumbering on the checkpoint's step and between: both runs renumber alike
+    cfg = tg_config(16, amg_every=5, reorder_every=5)
     full = Solver(cfg, taylor_green_state(16))
     for _ in range(20):
         full.step()
@@ -412,6 +413,56 @@ def test_checkpoint_resume_equals_uninterrupted_run(tmp_path):
     assert np.allclose(a.velocity, b.velocity, rtol=0, atol=1e-10)
     assert a.series["kinetic_energy"][-1] == pytest.approx(b.series["kinetic_energy"][-1],
                                                             rel=1e-10)
+
+
+def _by_position(state):
+    """The fluid particles' positions and velocities, sorted by position."""
+    f = state.fluid
+    order = np.lexsort(np.round(state.pos[f], 9).T)
+    return state.pos[f][order], state.velocity[f][order]
+
+
+def test_renumbering_brings_neighbours_together_and_keeps_the_flow():
+    """Solver.reorder renumbers only the fluid particles, in cell order: on a scrambled
+    cavity the median index distance of a neighbour pair falls from about a third of
+    the particles to a few cell rows' worth, and a run that renumbers every 10 steps is
+    the same flow as one that never does (the same particles at the same places with
+    the same velocities, to round-off)."""
+    from harness.cases.cavity import cavity_layout
+    from harness.cases.isph_common import initial_state
+
+    n = 30
+    pos, vel, wall = cavity_layout(n)
+    slots = np.flatnonzero(~wall)
+    scramble = np.arange(len(pos))
+    scramble[slots] = np.random.default_rng(2).permutation(slots)
+    pos, vel = pos[scramble], vel[scramble]
+    runs = {}
+    for every in (0, 10):
+        cfg = SolverConfig(model="VISC-01", dx=1.0 / n, nu=1e-2, dt=2e-3, reorder_every=every)
+        s = Solver(cfg, initial_state(pos.copy(), vel.copy(), wall))
+        runs[every] = s
+
+    def spread(state):
+        nb = find_neighbours(state.pos, runs[10].radius)
+        rows = np.repeat(np.arange(len(state.pos)), np.diff(nb.indptr))
+        both = state.fluid[rows] & state.fluid[nb.indices]
+        return np.median(np.abs(rows - nb.indices)[both])
+
+    before = spread(runs[10].state)
+    walls_before = runs[10].state.pos[wall].copy()
+    runs[10].reorder()
+    after = spread(runs[10].state)
+    assert before > len(slots) / 5 and after < 4 * n
+    assert np.array_equal(runs[10].state.pos[wall], walls_before)
+    for s in runs.values():
+        for _ in range(20):
+            s.step()
+    (p0, u0), (p1, u1) = _by_position(runs[0].state), _by_position(runs[10].state)
+    assert np.abs(p0 - p1).max() < 1e-12
+    assert np.abs(u0 - u1).max() < 1e-9 * np.abs(u0).max()
+    with pytest.raises(ValueError, match="reorder_every must be 0 or a multiple of amg_every"):
+        SolverConfig(model="VISC-01", dx=0.1, nu=1.0, reorder_every=15)
 
 
 def test_cpu_time_of_a_checkpoint_older_than_cpu_timing_counts_from_its_step(tmp_path):
@@ -495,10 +546,9 @@ def test_pressure_solver_names_an_isolated_particle():
     assert np.allclose(a[:2, :2] @ x, [1.0, 0.0], atol=1e-7)
 
 
-def test_both_amg_preconditioners_solve_the_wall_bounded_ppe_to_its_tolerance():
-    """Ruge-Stueben (default) and smoothed aggregation reach rtol on a cavity PPE above
-    AMG_MIN unknowns, agree to that tolerance, and Ruge-Stueben needs fewer iterations
-    (the reason it is the default; measured 5-8 against 11-13 at 10k-40k)."""
+@pytest.fixture(scope="module")
+def cavity_ppe():
+    """(A, rhs) of a cavity PPE above AMG_MIN unknowns, captured at step 5."""
     from harness.cases.cavity import cavity_layout
     from harness.cases.isph_common import initial_state
 
@@ -517,7 +567,14 @@ def test_both_amg_preconditioners_solve_the_wall_bounded_ppe_to_its_tolerance():
     s.pressure_solver.solve = capture
     for _ in range(5):
         s.step()
-    a, rhs = captured["a"], captured["rhs"]
+    return captured["a"], captured["rhs"]
+
+
+def test_both_amg_preconditioners_solve_the_wall_bounded_ppe_to_its_tolerance(cavity_ppe):
+    """Ruge-Stueben (default) and smoothed aggregation reach rtol on a cavity PPE above
+    AMG_MIN unknowns, agree to that tolerance, and Ruge-Stueben needs fewer iterations
+    (the reason it is the default; measured 5-8 against 11-13 at 10k-40k)."""
+    a, rhs = cavity_ppe
     out = {}
     for method in ppe.AMG_METHODS:
         solver = ppe.PressureSolver(rtol=1e-8, amg=method)
@@ -531,3 +588,34 @@ def test_both_amg_preconditioners_solve_the_wall_bounded_ppe_to_its_tolerance():
         ppe.PressureSolver(amg="gmg")
     with pytest.raises(ValueError, match="ppe_amg must be one of"):
         SolverConfig(model="VISC-01", dx=0.1, nu=1.0, ppe_amg="gmg")
+
+
+def test_the_forward_backward_v_cycle_is_pyamgs_own_cycle_and_symmetric(cavity_ppe):
+    """harness.isph.multigrid.VCycle applies pyamg's hierarchy with a forward Gauss-Seidel
+    sweep before and a backward one after, as pyamg's own preconditioner with those
+    smoothers does (without its two residual norms per application); that operator is
+    symmetric, so CG may use it, and both PPE cycles reach rtol and agree to it."""
+    import pyamg
+
+    from harness.isph.multigrid import VCycle
+
+    a, rhs = cavity_ppe
+    ml = pyamg.ruge_stuben_solver(a, presmoother=("gauss_seidel", {"sweep": "forward"}),
+                                  postsmoother=("gauss_seidel", {"sweep": "backward"}))
+    ours, theirs = VCycle(ml) @ rhs, ml.aspreconditioner(cycle="V") @ rhs
+    assert np.abs(ours - theirs).max() <= 1e-14 * np.abs(theirs).max()
+    u, v = np.random.default_rng(5).standard_normal((2, len(rhs)))
+    m = VCycle(pyamg.ruge_stuben_solver(a))
+    assert abs(u @ (m @ v) - v @ (m @ u)) <= 1e-12 * abs(u @ (m @ v))
+    out = {}
+    for cycle in ppe.PPE_CYCLES:
+        solver = ppe.PressureSolver(rtol=1e-8, cycle=cycle)
+        x, ok = solver.solve(a, rhs, np.zeros_like(rhs), 0)
+        assert ok and solver.last_residual <= 1e-8
+        out[cycle] = x
+    x_fb, x_sym = out["forward_backward"], out["pyamg_symmetric"]
+    assert np.abs(x_fb - x_sym).max() <= 1e-6 * np.abs(x_sym).max()
+    with pytest.raises(ValueError, match="unknown PPE cycle 'W'"):
+        ppe.PressureSolver(cycle="W")
+    with pytest.raises(ValueError, match="ppe_cycle must be one of"):
+        SolverConfig(model="VISC-01", dx=0.1, nu=1.0, ppe_cycle="W")

@@ -142,6 +142,9 @@ def solver_metrics(solver, wall) -> dict:
                                 if np.isfinite(solver.cpu_per_step) else None),
         "timers_from_step": int(solver.state.timers_from_step),
         "threads": int(numba.get_num_threads()),
+        # the PPE preconditioner's smoothing (the same solution to the CG tolerance);
+        # a resumed case records its last leg's (before 2026-12-15: pyamg_symmetric)
+        "ppe_cycle": solver.cfg.ppe_cycle,
         # over the series' steps (every series_every-th); with series_every = amg_every
         # (the cavity's 10) those are the steps furthest from an AMG rebuild, so this
         # overstates the mean over all steps (cylinder, dx = 0.005: 27.5 against 24.7)

@@ -4,7 +4,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 from ..operators import ALL_MODELS, ETA_FACTOR
-from .ppe import AMG_METHODS
+from .ppe import AMG_METHODS, PPE_CYCLES
 from .shifting import CARRY_ORDERS
 
 #: how Eq. 13's alpha depends on dt (SolverConfig.alpha_effective)
@@ -32,7 +32,8 @@ class SolverConfig:
     18-19 on P_j - P_i, insensitive to the pressure level) or "symmetric"
     (Eq. 3).  ``ppe_amg``: the PPE's AMG preconditioner (pyamg Ruge-Stueben or
     smoothed aggregation, :data:`.ppe.AMG_METHODS`); ``amg_every``: steps between
-    its rebuilds.  ``wall_ghost``: the no-slip ghost velocity of wall particles,
+    its rebuilds; ``ppe_cycle``: how its V-cycle smooths (:data:`.ppe.PPE_CYCLES`;
+    the solution is the same to the CG tolerance, the cost is not).  ``wall_ghost``: the no-slip ghost velocity of wall particles,
     "adami" (2 u_w minus the Shepard mean of the fluid around the wall particle,
     :mod:`.walls`) or "mirror" (2 u_w minus the linear MLS fluid velocity at
     its mirror point, :mod:`.mirror`; the solver then needs the wall geometry).
@@ -45,7 +46,10 @@ class SolverConfig:
     sweeps the pressure is shifted to zero fluid mean after every step, which
     the corrected gradient does not see (so sweeps need it; see
     :class:`.solver.Solver`).  The ``ppe_iterations`` series counts every
-    solve of a step.
+    solve of a step.  ``reorder_every``: every that many steps the fluid particles
+    are renumbered in cell order (0: never), so that neighbours stay near each other
+    in memory as the flow mixes them (:meth:`.solver.Solver.reorder`); a multiple
+    of ``amg_every``, so the PPE hierarchy is rebuilt on the step after it.
     """
 
     model: str
@@ -69,12 +73,14 @@ class SolverConfig:
     pressure_gradient: str = "corrected"
     ppe_rtol: float = 1e-8
     ppe_amg: str = "ruge_stuben"
+    ppe_cycle: str = "forward_backward"
     ppe_maxiter: int = 2000
     amg_every: int = 10
     skin: float = 0.2
     wall_ghost: str = "adami"
     divergence: str = "plain"
     wall_pressure_sweeps: int = 0
+    reorder_every: int = 100
     period: tuple = field(default_factory=tuple)
 
     def __post_init__(self):
@@ -87,6 +93,7 @@ class SolverConfig:
         if self.pressure_gradient not in ("corrected", "symmetric"):
             raise ValueError("pressure_gradient must be 'corrected' or 'symmetric'")
         for name, allowed in (("alpha_scaling", ALPHA_SCALINGS), ("ppe_amg", AMG_METHODS),
+                              ("ppe_cycle", PPE_CYCLES),
                               ("shift_carry", CARRY_ORDERS), ("wall_ghost", WALL_GHOSTS),
                               ("divergence", DIVERGENCES)):
             value = getattr(self, name)
@@ -99,6 +106,12 @@ class SolverConfig:
         if sweeps and self.pressure_gradient != "corrected":
             # the sweeps pin the free pressure level, which Eq. 3 (P_i + P_j) would feel
             raise ValueError("wall_pressure_sweeps needs pressure_gradient = 'corrected'")
+        every = self.reorder_every
+        if not (isinstance(every, int) and not isinstance(every, bool) and every >= 0
+                and every % self.amg_every == 0):
+            # a hierarchy built for one numbering does not precondition another
+            raise ValueError(f"reorder_every must be 0 or a multiple of amg_every "
+                             f"({self.amg_every}), got {every!r}")
         if not 0.0 <= self.alpha <= 1.0:
             raise ValueError(f"alpha must lie in [0, 1], got {self.alpha}")
 

@@ -143,6 +143,14 @@ AMG_MIN = 2000
 #: Laplacian with a strong diagonal, the case classical AMG was made for.
 AMG_METHODS = ("ruge_stuben", "smoothed_aggregation")
 
+#: how a hierarchy is applied as the CG preconditioner: "forward_backward", one
+#: forward Gauss-Seidel sweep before the coarse-grid correction and one backward
+#: after (:class:`.multigrid.VCycle`); "pyamg_symmetric", pyamg's own
+#: ``aspreconditioner`` with a symmetric sweep on each side, the cycle of every
+#: record before 2026-12-15.  Measured on 24 systems captured from the dx = 0.005
+#: cylinder campaign (see the README's Speed section).
+PPE_CYCLES = ("forward_backward", "pyamg_symmetric")
+
 
 def _amg_hierarchy(a, method):
     import pyamg
@@ -152,14 +160,26 @@ def _amg_hierarchy(a, method):
     return pyamg.smoothed_aggregation_solver(a, symmetry="symmetric")
 
 
+def _preconditioner(ml, cycle):
+    if cycle == "pyamg_symmetric":
+        return ml.aspreconditioner(cycle="V")
+    from .multigrid import VCycle
+
+    return VCycle(ml)
+
+
 class PressureSolver:
     """CG preconditioned by one V-cycle of a pyamg hierarchy (``amg``: one of
-    :data:`AMG_METHODS`, rebuilt every few steps), or by the diagonal (Jacobi)
-    below AMG_MIN unknowns."""
+    :data:`AMG_METHODS`, rebuilt every few steps; ``cycle``: one of
+    :data:`PPE_CYCLES`), or by the diagonal (Jacobi) below AMG_MIN unknowns."""
 
-    def __init__(self, rtol=1e-8, maxiter=2000, rebuild_every=10, amg="ruge_stuben"):
+    def __init__(self, rtol=1e-8, maxiter=2000, rebuild_every=10, amg="ruge_stuben",
+                 cycle="forward_backward"):
         if amg not in AMG_METHODS:
             raise ValueError(f"unknown AMG method {amg!r}; known: {', '.join(AMG_METHODS)}")
+        if cycle not in PPE_CYCLES:
+            raise ValueError(f"unknown PPE cycle {cycle!r}; known: {', '.join(PPE_CYCLES)}")
+        self.cycle = cycle
         self.rtol = rtol
         self.maxiter = maxiter
         self.rebuild_every = rebuild_every
@@ -190,7 +210,7 @@ class PressureSolver:
                     or (step % self.rebuild_every == 0 and not same_matrix)):
                 self._ml = _amg_hierarchy(a, self.amg)
                 self._size = a.shape[0]
-            precond = self._ml.aspreconditioner(cycle="V")
+            precond = _preconditioner(self._ml, self.cycle)
         iters = [0]
 
         def count(_):

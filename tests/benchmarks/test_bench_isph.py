@@ -6,17 +6,22 @@ The goal of the ISPH issue: <= 60 ms per step at 40k on this 2-core machine.
 
 ``test_isph_step_developed`` times the step the dx = 0.005 cylinder campaign takes
 (its case's configuration: A = 20, the CFL step, one wall-pressure sweep, so two PPE
-solves) after 100 untimed steps from rest.  By then a step needs about 19 CG
+solves) after 100 untimed steps from rest, once per PPE cycle from the same state
+(read the two cycles' ratio).  By then a step needs about 19 CG
 iterations (both solves); the campaign at t = 4.9 needs about 25 (40 PPE systems
 captured there), so this still understates the campaign's step, by less than the
 lattice-start benchmark does.  Run both in one session and read their ratio.
 """
+import copy
+import dataclasses
+
 import numpy as np
 import pytest
 
 from harness.cases.cavity import cavity_layout
 from harness.cases.isph_common import initial_state
 from harness.isph import Solver, SolverConfig
+from harness.isph.ppe import PPE_CYCLES
 
 pytestmark = pytest.mark.bench
 
@@ -40,19 +45,40 @@ def test_isph_step(benchmark, n, model):
                                                                  key=lambda kv: -kv[1])))
 
 
-@pytest.mark.parametrize("n", [100, 200])
-def test_isph_step_developed(benchmark, n):
+_DEVELOPED = {}
+
+
+def _developed_case(n):
     from harness.cases.cavity import CavityCase, reflect_into, wall_geometry
     from harness.cases.isph_common import config_for
 
-    pos, vel, wall = cavity_layout(n, cylinder=True)
     # the campaign case's own solver configuration (shifting, alpha, CFL step)
     case = CavityCase(model="VISC-04", n=n, re=1000.0, cylinder=True, wall_pressure_sweeps=1)
     cfg = config_for(case, nu=1.0 / case.re, u_ref=1.0)
-    solver = Solver(cfg, initial_state(pos, vel, wall), series_every=1,
-                    constraint=reflect_into(True), wall_geometry=wall_geometry(True))
-    for _ in range(100):
-        solver.step()
+    kw = dict(series_every=1, constraint=reflect_into(True), wall_geometry=wall_geometry(True))
+    return cfg, kw
+
+
+def _developed_state(n):
+    """The state after 100 steps from rest, run once per n and shared by the cycles."""
+    if n not in _DEVELOPED:
+        cfg, kw = _developed_case(n)
+        pos, vel, wall = cavity_layout(n, cylinder=True)
+        solver = Solver(cfg, initial_state(pos, vel, wall), **kw)
+        for _ in range(100):
+            solver.step()
+        _DEVELOPED[n] = solver.state
+    return copy.deepcopy(_DEVELOPED[n])
+
+
+@pytest.mark.parametrize("cycle", PPE_CYCLES)
+@pytest.mark.parametrize("n", [100, 200])
+def test_isph_step_developed(benchmark, n, cycle):
+    cfg, kw = _developed_case(n)
+    state = _developed_state(n)
+    wall = state.is_wall
+    solver = Solver(dataclasses.replace(cfg, ppe_cycle=cycle), state, **kw)
+    solver.step()  # this solver's first hierarchy, outside the timing
     solver.timers.clear()
     start = len(solver.state.series["ppe_iterations"])
     steps = 20
@@ -61,7 +87,7 @@ def test_isph_step_developed(benchmark, n):
     iters = float(np.mean(solver.state.series["ppe_iterations"][start:]))
     benchmark.extra_info.update({f"{k}_s": v for k, v in per_phase.items()})
     benchmark.extra_info.update(fluid_particles=int((~wall).sum()), cg_iterations=iters)
-    print(f"\nn={n} cylinder, developed, one sweep: {benchmark.stats.stats.median * 1e3:.1f}"
-          f" ms/step, {iters:.1f} CG iterations per step; "
-          + ", ".join(f"{k} {v * 1e3:.1f} ms" for k, v in sorted(per_phase.items(),
-                                                                 key=lambda kv: -kv[1])))
+    print(f"\nn={n} cylinder, developed, one sweep, {cycle} cycle: "
+          f"{benchmark.stats.stats.median * 1e3:.1f} ms/step, {iters:.1f} CG iterations per "
+          "step; " + ", ".join(f"{k} {v * 1e3:.1f} ms" for k, v in sorted(
+              per_phase.items(), key=lambda kv: -kv[1])))
