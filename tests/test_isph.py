@@ -391,7 +391,7 @@ def test_checkpoint_resume_equals_uninterrupted_run(tmp_path):
     # renumbering on the checkpoint's step and between: both runs renumber alike
     cfg = tg_config(16, amg_every=5, reorder_every=5)
     full = Solver(cfg, taylor_green_state(16))
-    for _ in range(20):
+    for _ in range(22):  # not ending on a renumbering, which would sort both alike
         full.step()
     ck = tmp_path / "ck.npz"
     first = Solver(cfg, taylor_green_state(16), checkpoint=ck, checkpoint_every=10)
@@ -403,12 +403,12 @@ def test_checkpoint_resume_equals_uninterrupted_run(tmp_path):
     cpu1 = second.state.cpu_s                    # and its CPU and phase times
     ppe1 = second.timers["ppe_solve"]
     assert leg1 > 0 and cpu1 > 0 and ppe1 > 0 and second.state.timers_from_step == 0
-    second.run(20 * second.dt)
+    second.run(22 * second.dt)
     assert second.state.wall_s > leg1 and second.state.cpu_s > cpu1
     assert second.timers["ppe_solve"] > ppe1
-    assert second.cpu_per_step == pytest.approx(second.state.cpu_s / 20)
+    assert second.cpu_per_step == pytest.approx(second.state.cpu_s / 22)
     a, b = full.state, second.state
-    assert b.step == 20 and a.t == pytest.approx(b.t, rel=1e-14)
+    assert b.step == 22 and a.t == pytest.approx(b.t, rel=1e-14)
     assert np.allclose(a.pos, b.pos, rtol=0, atol=1e-12)
     assert np.allclose(a.velocity, b.velocity, rtol=0, atol=1e-10)
     assert a.series["kinetic_energy"][-1] == pytest.approx(b.series["kinetic_energy"][-1],
@@ -437,11 +437,15 @@ def test_renumbering_brings_neighbours_together_and_keeps_the_flow():
     scramble = np.arange(len(pos))
     scramble[slots] = np.random.default_rng(2).permutation(slots)
     pos, vel = pos[scramble], vel[scramble]
+    # a reference density that differs from particle to particle, so that it too must
+    # move with its particle (the lattice's own is uniform and would not show it)
+    density_ref = 1.0 + 0.01 * np.random.default_rng(4).standard_normal(len(pos))
     runs = {}
     for every in (0, 10):
         cfg = SolverConfig(model="VISC-01", dx=1.0 / n, nu=1e-2, dt=2e-3, reorder_every=every)
-        s = Solver(cfg, initial_state(pos.copy(), vel.copy(), wall))
-        runs[every] = s
+        state = initial_state(pos.copy(), vel.copy(), wall)
+        state.density_ref = density_ref.copy()
+        runs[every] = Solver(cfg, state)
 
     def spread(state):
         nb = find_neighbours(state.pos, runs[10].radius)
@@ -461,8 +465,32 @@ def test_renumbering_brings_neighbours_together_and_keeps_the_flow():
     (p0, u0), (p1, u1) = _by_position(runs[0].state), _by_position(runs[10].state)
     assert np.abs(p0 - p1).max() < 1e-12
     assert np.abs(u0 - u1).max() < 1e-9 * np.abs(u0).max()
-    with pytest.raises(ValueError, match="reorder_every must be 0 or a multiple of amg_every"):
-        SolverConfig(model="VISC-01", dx=0.1, nu=1.0, reorder_every=15)
+    with pytest.raises(ValueError, match="reorder_every must be an integer >= 0"):
+        SolverConfig(model="VISC-01", dx=0.1, nu=1.0, reorder_every=-1)
+    with pytest.raises(ValueError, match="amg_every must be an integer >= 1"):
+        SolverConfig(model="VISC-01", dx=0.1, nu=1.0, amg_every=0)
+
+
+def test_a_renumbering_rebuilds_the_ppe_hierarchy(monkeypatch):
+    """After Solver.reorder the next PPE solve builds a new hierarchy, also off the
+    rebuild steps: the old one was built for the old numbering."""
+    from harness.cases.cavity import cavity_layout
+    from harness.cases.isph_common import initial_state
+
+    n = 50
+    assert n * n > ppe.AMG_MIN
+    pos, vel, wall = cavity_layout(n)
+    cfg = SolverConfig(model="VISC-01", dx=1.0 / n, nu=1e-3, dt=2e-3, reorder_every=0)
+    s = Solver(cfg, initial_state(pos, vel, wall), series_every=1)
+    builds = []
+    build = ppe._amg_hierarchy
+    monkeypatch.setattr(ppe, "_amg_hierarchy", lambda a, m: builds.append(1) or build(a, m))
+    for _ in range(3):
+        s.step()
+    assert len(builds) == 1  # the first step's; amg_every = 10
+    s.reorder()
+    s.step()
+    assert len(builds) == 2
 
 
 def test_cpu_time_of_a_checkpoint_older_than_cpu_timing_counts_from_its_step(tmp_path):

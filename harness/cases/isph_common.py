@@ -145,6 +145,9 @@ def solver_metrics(solver, wall) -> dict:
         # the PPE preconditioner's smoothing (the same solution to the CG tolerance);
         # a resumed case records its last leg's (before 2026-12-15: pyamg_symmetric)
         "ppe_cycle": solver.cfg.ppe_cycle,
+        # steps between renumberings of the fluid particles (0: never; before
+        # 2026-12-15 never)
+        "reorder_every": int(solver.cfg.reorder_every),
         # over the series' steps (every series_every-th); with series_every = amg_every
         # (the cavity's 10) those are the steps furthest from an AMG rebuild, so this
         # overstates the mean over all steps (cylinder, dx = 0.005: 27.5 against 24.7)

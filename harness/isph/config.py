@@ -33,8 +33,8 @@ class SolverConfig:
     (Eq. 3).  ``ppe_amg``: the PPE's AMG preconditioner (pyamg Ruge-Stueben or
     smoothed aggregation, :data:`.ppe.AMG_METHODS`); ``amg_every``: steps between
     its rebuilds; ``ppe_cycle``: how its V-cycle smooths (:data:`.ppe.PPE_CYCLES`;
-    the solution is the same to the CG tolerance, the cost is not).  ``wall_ghost``: the no-slip ghost velocity of wall particles,
-    "adami" (2 u_w minus the Shepard mean of the fluid around the wall particle,
+    the solution is the same to the CG tolerance, the cost is not).
+    ``wall_ghost``: the no-slip ghost velocity of wall particles, "adami" (2 u_w minus the Shepard mean of the fluid around the wall particle,
     :mod:`.walls`) or "mirror" (2 u_w minus the linear MLS fluid velocity at
     its mirror point, :mod:`.mirror`; the solver then needs the wall geometry).
     ``divergence``: div u* in the PPE source (Eq. 13), "plain" (Eq. 4) or
@@ -48,8 +48,9 @@ class SolverConfig:
     :class:`.solver.Solver`).  The ``ppe_iterations`` series counts every
     solve of a step.  ``reorder_every``: every that many steps the fluid particles
     are renumbered in cell order (0: never), so that neighbours stay near each other
-    in memory as the flow mixes them (:meth:`.solver.Solver.reorder`); a multiple
-    of ``amg_every``, so the PPE hierarchy is rebuilt on the step after it.
+    in memory as the flow mixes them (:meth:`.solver.Solver.reorder`; the PPE
+    hierarchy is rebuilt on the step after it, which a multiple of ``amg_every``
+    does anyway).
     """
 
     model: str
@@ -106,12 +107,10 @@ class SolverConfig:
         if sweeps and self.pressure_gradient != "corrected":
             # the sweeps pin the free pressure level, which Eq. 3 (P_i + P_j) would feel
             raise ValueError("wall_pressure_sweeps needs pressure_gradient = 'corrected'")
-        every = self.reorder_every
-        if not (isinstance(every, int) and not isinstance(every, bool) and every >= 0
-                and every % self.amg_every == 0):
-            # a hierarchy built for one numbering does not precondition another
-            raise ValueError(f"reorder_every must be 0 or a multiple of amg_every "
-                             f"({self.amg_every}), got {every!r}")
+        for name, least in (("reorder_every", 0), ("amg_every", 1)):
+            value = getattr(self, name)
+            if not (isinstance(value, int) and not isinstance(value, bool) and value >= least):
+                raise ValueError(f"{name} must be an integer >= {least}, got {value!r}")
         if not 0.0 <= self.alpha <= 1.0:
             raise ValueError(f"alpha must lie in [0, 1], got {self.alpha}")
 

@@ -11,8 +11,10 @@ reasons not to use ``MultilevelSolver.aspreconditioner``:
   cylinder campaign: 1.9 ms each, in a V-cycle of 13 ms.
 * The smoothing is one forward Gauss-Seidel sweep before the coarse-grid
   correction and one backward sweep after it.  That cycle is a symmetric
-  operator when A is symmetric, R = P^T and the coarsest solve is exact
-  (the pseudo-inverse), so CG may use it (test).  pyamg's default symmetric
+  operator when A is symmetric, R = P^T and the coarsest solve is symmetric
+  (pyamg's default, the pseudo-inverse), and positive definite since Gauss-Seidel
+  converges on a symmetric positive definite A and the pseudo-inverse is positive
+  semi-definite on the coarsest level; so CG may use it (tests).  pyamg's default symmetric
   sweep on both sides does twice the smoothing work for about 10 % fewer CG
   iterations on the campaign's systems (V-cycle 20 against 13 ms).
 """

@@ -105,8 +105,11 @@ def assemble(pos, vol, is_wall, kc, eta2, nb, per):
     coupling = sp.csr_matrix((wall_data, wall_cols, wall_rowptr), shape=(rows.size, len(pos)))
     # the neighbour lists carry a skin beyond the kernel support, whose pairs have
     # c_ij = 0 exactly: 14 % of the entries in the developed dx = 0.005 cylinder flow.
-    # Dropped, they no longer cost a pass in every smoothing sweep and sparse product
-    # (same iterations, solutions equal to 2e-16 relative, about 10 % less PPE time)
+    # Dropped, they no longer cost a pass in every smoothing sweep and sparse product.
+    # Ruge-Stueben builds the same hierarchy (solutions equal to 2e-16 relative, 8-12 %
+    # less PPE time); smoothed aggregation's strength test (theta = 0) counted stored
+    # zeros as connections, so its aggregates change and its solutions move within
+    # the CG tolerance
     a.eliminate_zeros()
     coupling.eliminate_zeros()
     return a, coupling, rows
@@ -184,11 +187,15 @@ class PressureSolver:
         self.maxiter = maxiter
         self.rebuild_every = rebuild_every
         self.amg = amg
-        self._ml = None
-        self._size = None
+        self.reset()
         self.last_iterations = 0
         self.last_residual = 0.0
         self.last_reason = ""
+
+    def reset(self):
+        """Forget the hierarchy: the next solve builds one (after a renumbering)."""
+        self._ml = None
+        self._size = None
 
     def solve(self, a, rhs, x0, step, singular=False, same_matrix=False):
         """CG for a x = rhs from x0; ``same_matrix``: ``a`` is the matrix of the

@@ -331,7 +331,9 @@ class Solver:
         after this renumbering, which made the step 17 % cheaper (0.48 -> 0.40 s).  Only
         fluid particles move between the fluid slots, so wall particles (and their
         mirror points) keep their indices.  The physics is the same; sums run in another
-        order, so results differ at round-off.  The next step searches neighbours anew.
+        order, so results differ at round-off.  The next step searches neighbours anew
+        and builds a new PPE hierarchy: one built for the old numbering would still be
+        a valid preconditioner, but a poor one.
         """
         st = self.state
         slots = np.flatnonzero(self.fluid)
@@ -344,6 +346,7 @@ class Solver:
         if st.density_ref is not None:
             st.density_ref = st.density_ref[perm]
         self._nb = None
+        self.pressure_solver.reset()
 
     def _record(self, r_star, u_star, nb_s, ratio):
         st, fluid = self.state, self.fluid
