@@ -34,9 +34,10 @@ class SolverConfig:
     smoothed aggregation, :data:`.ppe.AMG_METHODS`); ``amg_every``: steps between
     its rebuilds; ``ppe_cycle``: how its V-cycle smooths (:data:`.ppe.PPE_CYCLES`;
     the solution is the same to the CG tolerance, the cost is not).
-    ``wall_ghost``: the no-slip ghost velocity of wall particles, "adami" (2 u_w minus the Shepard mean of the fluid around the wall particle,
-    :mod:`.walls`) or "mirror" (2 u_w minus the linear MLS fluid velocity at
-    its mirror point, :mod:`.mirror`; the solver then needs the wall geometry).
+    ``wall_ghost``: the no-slip ghost velocity of wall particles, "adami" (2 u_w
+    minus the Shepard mean of the fluid around the wall particle, :mod:`.walls`)
+    or "mirror" (2 u_w minus the linear MLS fluid velocity at its mirror point,
+    :mod:`.mirror`; the solver then needs the wall geometry).
     ``divergence``: div u* in the PPE source (Eq. 13), "plain" (Eq. 4) or
     "corrected" (trace of the corrected gradient, exact for linear fields; see
     :func:`harness.operators.divergence`).  The ``max_div`` series is Eq. 4's

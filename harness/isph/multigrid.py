@@ -14,9 +14,9 @@ reasons not to use ``MultilevelSolver.aspreconditioner``:
   operator when A is symmetric, R = P^T and the coarsest solve is symmetric
   (pyamg's default, the pseudo-inverse), and positive definite since Gauss-Seidel
   converges on a symmetric positive definite A and the pseudo-inverse is positive
-  semi-definite on the coarsest level; so CG may use it (tests).  pyamg's default symmetric
-  sweep on both sides does twice the smoothing work for about 10 % fewer CG
-  iterations on the campaign's systems (V-cycle 20 against 13 ms).
+  semi-definite on the coarsest level; so CG may use it (tests).  pyamg's default
+  symmetric sweep on both sides does twice the smoothing work for about 10 % fewer
+  CG iterations on the campaign's systems (V-cycle 20 against 13 ms).
 """
 from __future__ import annotations
 

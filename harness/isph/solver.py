@@ -340,11 +340,7 @@ class Solver:
         cells = np.floor((st.pos[slots] - st.pos.min(axis=0)) / self.radius).astype(np.int64)
         perm = np.arange(len(st.pos))
         perm[slots] = slots[np.lexsort(cells.T)]  # the last axis is the primary key
-        st.pos = st.pos[perm]
-        st.velocity = st.velocity[perm]
-        st.pressure = st.pressure[perm]
-        if st.density_ref is not None:
-            st.density_ref = st.density_ref[perm]
+        st.renumber(perm)
         self._nb = None
         self.pressure_solver.reset()
 

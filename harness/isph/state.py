@@ -49,6 +49,14 @@ class FlowState:
     def fluid(self) -> np.ndarray:
         return ~self.is_wall
 
+    def renumber(self, perm) -> None:
+        """Put particle perm[k] at index k in every per-particle array (``is_wall``
+        included, so a permutation that moves walls stays consistent)."""
+        for name in ("pos", "velocity", "is_wall", "pressure", "density_ref"):
+            values = getattr(self, name)
+            if values is not None:
+                setattr(self, name, values[perm])
+
     def save(self, path) -> None:
         """Write a checkpoint atomically (temporary file, then rename)."""
         path = Path(path)
