@@ -515,6 +515,48 @@ def test_cpu_time_of_a_checkpoint_older_than_cpu_timing_counts_from_its_step(tmp
     assert second.state.wall_s > float(old["wall_s"]) > 0
 
 
+def test_ppe_iterations_per_step_counts_every_step_also_across_a_resume(tmp_path,
+                                                                        monkeypatch):
+    """The record's CG iterations per step sum every solve of every step, where the
+    series samples only every series_every-th step (on the cavity's 10 = amg_every,
+    always the step furthest from a rebuild); the count is checkpointed, and a
+    checkpoint written before it was kept counts from its own step."""
+    from harness.cases.isph_common import solver_metrics
+
+    solves = []
+    real_solve = ppe.PressureSolver.solve
+
+    def counted(self, *args, **kw):
+        out = real_solve(self, *args, **kw)
+        solves.append(self.last_iterations)
+        return out
+    monkeypatch.setattr(ppe.PressureSolver, "solve", counted)
+    cfg = tg_config(16, amg_every=5)
+    ck = tmp_path / "ck.npz"
+    first = Solver(cfg, taylor_green_state(16), series_every=4, checkpoint=ck,
+                   checkpoint_every=5)
+    first.run(5 * first.dt)
+    second = Solver.resume(cfg, taylor_green_state(16), ck, series_every=4,
+                           checkpoint_every=5)
+    second.run(13 * second.dt)
+    assert len(solves) == 13 and second.state.ppe_iterations == sum(solves) > 0
+    rec = solver_metrics(second, second.state.wall_s)
+    assert rec["ppe_iterations_per_step"] == pytest.approx(sum(solves) / 13)
+    assert rec["ppe_iterations_from_step"] == 0
+    # the series holds steps 4, 8 and 12 only
+    assert second.state.series["ppe_iterations"] == [solves[3], solves[7], solves[11]]
+
+    with np.load(ck) as z:
+        old = {k: z[k] for k in z.files if k not in ("ppe_iterations", "ppe_from_step")}
+    np.savez(ck, **old)
+    third = Solver.resume(cfg, taylor_green_state(16), ck, checkpoint_every=5)
+    # the second run's last checkpoint is its step 10's
+    assert third.state.ppe_from_step == 10 and np.isnan(third.ppe_iterations_per_step)
+    del solves[:]
+    third.run(13 * third.dt)
+    assert third.ppe_iterations_per_step == pytest.approx(sum(solves) / 3)
+
+
 def test_record_costs_cover_the_same_steps():
     """The record's CPU time per step is measured over the run's steps, and the phase
     totals fit inside the steps' wall time (the set-up's neighbour search for the

@@ -152,6 +152,11 @@ def solver_metrics(solver, wall) -> dict:
         # (the cavity's 10) those are the steps furthest from an AMG rebuild, so this
         # overstates the mean over all steps (cylinder, dx = 0.005: 27.5 against 24.7)
         "ppe_iterations_mean": float(np.mean(s["ppe_iterations"])) if s["ppe_iterations"] else 0.0,
+        # over every step from ppe_iterations_from_step on (> 0: resumed from a
+        # checkpoint written before 2026-12-15 kept the count), every solve included
+        "ppe_iterations_per_step": (float(solver.ppe_iterations_per_step)
+                                    if np.isfinite(solver.ppe_iterations_per_step) else None),
+        "ppe_iterations_from_step": int(solver.state.ppe_from_step),
         "ppe_residual_max": float(np.max(s["ppe_residual"])) if s["ppe_residual"] else 0.0,
         "max_div_final": float(s["max_div"][-1]) if s["max_div"] else float("nan"),
         "density_error_max": float(np.max(s["density_error"])) if s["density_error"] else 0.0,

@@ -147,6 +147,13 @@ class Solver:
         return int(self.state.step) - self._untimed_steps
 
     @property
+    def ppe_iterations_per_step(self) -> float:
+        """CG iterations per step (every solve of every step) over the steps that
+        ``state.ppe_iterations`` covers (NaN: none)."""
+        steps = int(self.state.step) - int(self.state.ppe_from_step)
+        return self.state.ppe_iterations / steps if steps > 0 else float("nan")
+
+    @property
     def cpu_per_step(self) -> float:
         """CPU seconds per step over the steps ``state.cpu_s`` covers (NaN: none)."""
         steps = int(self.state.step) - int(self.state.timers_from_step)
@@ -264,6 +271,7 @@ class Solver:
             residual = max(residual, self.pressure_solver.last_residual)
         # the step's PPE cost: every solve's CG iterations, the worst residual
         self._ppe_iterations, self._ppe_residual = iterations, residual
+        st.ppe_iterations += iterations
 
         t0 = time.perf_counter()
         self._wall_pressure(r_star, pressure, nb_s)

@@ -36,6 +36,11 @@ class FlowState:
     #: the step CPU and phase timing began: 0, or the step of a checkpoint written
     #: before they were checkpointed (the legs before it are not in them)
     timers_from_step: int = 0
+    #: CG iterations of every PPE solve (sweeps included) over the steps from
+    #: ``ppe_from_step`` on: every step, where the series samples every k-th
+    ppe_iterations: int = 0
+    #: 0, or the step of a checkpoint written before ``ppe_iterations`` was kept
+    ppe_from_step: int = 0
 
     def __post_init__(self):
         self.pos = np.ascontiguousarray(self.pos, dtype=np.float64)
@@ -69,7 +74,9 @@ class FlowState:
             np.savez(tmp, pos=self.pos, velocity=self.velocity, is_wall=self.is_wall,
                      pressure=self.pressure, t=self.t, step=self.step,
                      density_ref=self.density_ref, wall_s=self.wall_s, cpu_s=self.cpu_s,
-                     timers_from_step=self.timers_from_step, **series, **timers)
+                     timers_from_step=self.timers_from_step,
+                     ppe_iterations=self.ppe_iterations, ppe_from_step=self.ppe_from_step,
+                     **series, **timers)
             os.replace(tmp, path)
         except BaseException:
             Path(tmp).unlink(missing_ok=True)
@@ -90,4 +97,8 @@ class FlowState:
                        timers={k[len("timer_"):]: float(z[k]) for k in z.files
                                if k.startswith("timer_")},
                        timers_from_step=(int(z["timers_from_step"]) if "cpu_s" in z.files
-                                         else int(z["step"])))
+                                         else int(z["step"])),
+                       **({"ppe_iterations": int(z["ppe_iterations"]),
+                           "ppe_from_step": int(z["ppe_from_step"])}
+                          if "ppe_iterations" in z.files
+                          else {"ppe_iterations": 0, "ppe_from_step": int(z["step"])}))
