@@ -37,6 +37,9 @@ def built(tmp_path_factory):
         store.write({**r, "suite": "orphan"})
     store.write({"case_id": "cav-1", "suite": "cavity_x", "kind": "cavity-unknown",
                  "status": "ok", "wall_time_s": 2.5})
+    # resumed from a checkpoint: the process ran 1.5 s, the solver 40 s over every leg
+    store.write({"case_id": "cav-2", "suite": "cavity_x", "kind": "cavity-unknown",
+                 "status": "ok", "wall_time_s": 1.5, "solver_wall_s": 40.0})
     result = build_index(store.root, tmp / "reports", suites)
     return tmp, result, result.path.read_text(encoding="utf-8")
 
@@ -59,6 +62,7 @@ def test_index_lists_every_suite_with_its_gates(built):
     assert by["orphan"].result == "no gates" and "no suite file" in by["orphan"].problem
     assert by["orphan"].page == "orphan/index.html" and by["orphan"].n_records == 2
     assert by["cavity_x"].page == "" and "no page" in by["cavity_x"].problem
+    assert by["cavity_x"].wall_time_s == pytest.approx(2.5 + 40.0)
     assert result.problems == [("cavity_x", by["cavity_x"].problem)]
     assert result.failed_gates == ["tiny"]
     for name in ("tiny", "passing", "orphan"):

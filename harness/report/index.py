@@ -96,11 +96,15 @@ def suite_files(suites_dir) -> dict[str, list[Path]]:
 
 
 def _wall(records) -> float:
+    """Wall time of the records: per record the larger of its process's own time
+    (``wall_time_s``, the last leg only for a case resumed from a checkpoint) and the
+    solver's time carried over every leg (``solver_wall_s``)."""
     total = 0.0
     for r in records:
-        v = r.get("wall_time_s")
-        if isinstance(v, (int, float)) and math.isfinite(v):
-            total += float(v)
+        legs = [v for v in (r.get("wall_time_s"), r.get("solver_wall_s"))
+                if isinstance(v, (int, float)) and math.isfinite(v)]
+        if legs:
+            total += float(max(legs))
     return total
 
 
