@@ -197,6 +197,28 @@ def test_cavity_verdict_reports_a_partly_finished_finer_resolution():
             in text)
 
 
+def test_figures_show_each_model_at_its_own_finest_resolution():
+    """While the campaign's finest cases run, the maps, centre lines and histories
+    show every model (at its finest finished n, named in the legend), not only the
+    models that reached the finest n."""
+    import pandas as pd
+
+    from harness.report.cavity import _finest_rows, _where_finest
+
+    g = pd.DataFrame([{"model": m, "n": n} for m in ("VISC-01", "VISC-02", "VISC-03",
+                                                     "VISC-04") for n in (50, 100)]
+                     + [{"model": "VISC-01", "n": 200}, {"model": "VISC-04", "n": 200}])
+    finest, ns, suffix = _finest_rows(g)
+    assert dict(zip(finest["model"], finest["n"])) == {
+        "VISC-01": 200, "VISC-02": 100, "VISC-03": 100, "VISC-04": 200}
+    assert ns == [100, 200] and suffix("VISC-02") == ", n = 100"
+    assert _where_finest(ns) == "each model at its finest finished resolution (n = 100, 200)"
+    done = g[g["n"] <= 100]
+    finest, ns, suffix = _finest_rows(done)
+    assert ns == [100] and suffix("VISC-01") == ""
+    assert _where_finest(ns) == "at n = 100 (dx = 0.01)"
+
+
 def test_a_setting_fixed_at_each_resolution_is_part_of_the_series_not_a_variant():
     """The cylinder campaign runs dx = 0.005 alone with a wall-pressure sweep: that
     must not split Figure 14's series into a 4-point and a 1-point line, while a

@@ -226,8 +226,28 @@ def _fig_vectors(g, cylinder, out_dir, tag):
                          "evenly thinned.")]
 
 
+def _finest_rows(g):
+    """Each model's result at its own finest resolution (one row per model), the
+    resolutions, and a label suffix for a model: ", n = 100" when the models' finest
+    resolutions differ (a campaign whose finest cases are still running), else ""."""
+    finest = g.sort_values("n").groupby("model", sort=False).tail(1)
+    ns = sorted({int(n) for n in finest["n"]})
+
+    def suffix(model):
+        n = int(finest.loc[finest["model"] == model, "n"].iloc[0])
+        return f", n = {n}" if len(ns) > 1 else ""
+    return finest, ns, suffix
+
+
+def _where_finest(ns) -> str:
+    if len(ns) == 1:
+        return f"at n = {ns[0]} (dx = {1 / ns[0]:g})"
+    return ("each model at its finest finished resolution (n = "
+            + ", ".join(map(str, ns)) + ")")
+
+
 def _fig_maps(g, refs, cylinder, out_dir, tag):
-    finest = g[g["n"] == g["n"].max()]
+    finest, ns, _ = _finest_rows(g)
     models = _models(finest["model"])
     panels = [(f"OpenFOAM {refs[-1].metadata['mesh']['label']}", refs[-1].grid["x"],
                refs[-1].grid["y"], refs[-1].grid["umag"])] if refs else []
@@ -249,9 +269,9 @@ def _fig_maps(g, refs, cylinder, out_dir, tag):
     fig.colorbar(cs, ax=axes[0].tolist(), shrink=0.85, label="|u| / U0")
     fig_no = "12" if cylinder else "8"
     return [figure_block(fig, out_dir, f"fig_maps_{tag}", f"Velocity amplitude (Figure {fig_no})",
-                         "|u| of the finest OpenFOAM reference and of every model at the "
-                         "finest resolution, same colour scale (SPH: Shepard interpolation "
-                         "on a 51 x 51 grid).")]
+                         "|u| of the finest OpenFOAM reference and of every model, "
+                         + _where_finest(ns) + ", same colour scale (SPH: Shepard "
+                         "interpolation on a 51 x 51 grid).")]
 
 
 def _zoom_window(coord, values, kind):
@@ -276,7 +296,7 @@ def _fig_lines(g, refs, cylinder, re, out_dir, tag):
     from ..openfoam.metrics import line
     from ..reference import GHIA_RE, ghia_profile
 
-    finest = g[g["n"] == g["n"].max()]
+    finest, ns, suffix = _finest_rows(g)
     fig, axes = plt.subplots(2, 2, figsize=(11, 9), layout="constrained")
     ghia = (ghia_profile("u", re), ghia_profile("v", re)) if (re in GHIA_RE
                                                               and not cylinder) else None
@@ -294,9 +314,9 @@ def _fig_lines(g, refs, cylinder, re, out_dir, tag):
             r = finest[finest["model"] == model].iloc[0]
             st = model_style(model)
             au.plot(np.array(r["line_u"], dtype=float), r["line_y"], color=st["color"],
-                    label=model)
+                    label=model + suffix(model))
             av.plot(r["line_x"], np.array(r["line_v"], dtype=float), color=st["color"],
-                    label=model)
+                    label=model + suffix(model))
         if of:
             au.plot(of[1], of[0], "k--", lw=1.2, label=f"OpenFOAM {of[4]}")
             av.plot(of[2], of[3], "k--", lw=1.2, label=f"OpenFOAM {of[4]}")
@@ -320,11 +340,10 @@ def _fig_lines(g, refs, cylinder, re, out_dir, tag):
         axes[1][1].set_title("enlarged: around the minimum of v", fontsize=9)
     axes[0][1].legend(frameon=False, fontsize=8)
     fig_no = "13" if cylinder else "9"
-    n = int(g["n"].max())
     return [figure_block(fig, out_dir, f"fig_lines_{tag}", f"Centre-line velocities "
                          f"(Figure {fig_no})",
-                         f"u along x = 0.5 and v along y = 0.5 at n = {n} (dx = {1 / n:g}), every "
-                         "model, with the finest OpenFOAM reference"
+                         "u along x = 0.5 and v along y = 0.5, every model "
+                         + _where_finest(ns) + ", with the finest OpenFOAM reference"
                          + (" and Ghia et al.'s points (flagged misprints left out)"
                             if ghia is not None else "")
                          + ("; bottom: enlarged where the profiles bend most." if of else
@@ -405,14 +424,14 @@ def _richardson(values) -> float | None:
 
 
 def _fig_history(g, out_dir, tag):
-    finest = g[g["n"] == g["n"].max()]
+    finest, ns, suffix = _finest_rows(g)
     if "series_t" not in finest:
         return []
     fig, ax = plt.subplots(figsize=(6.5, 4), layout="constrained")
     for model in _models(finest["model"]):
         r = finest[finest["model"] == model].iloc[0]
         st = model_style(model)
-        ax.plot(r["series_t"], r["series_ke"], color=st["color"], label=model)
+        ax.plot(r["series_t"], r["series_ke"], color=st["color"], label=model + suffix(model))
         if r.get("steady_time") is not None and np.isfinite(r.get("steady_time") or np.nan):
             ax.axvline(r["steady_time"], color=st["color"], ls=":", lw=1)
     ax.set_xlabel("t")
@@ -420,7 +439,7 @@ def _fig_history(g, out_dir, tag):
     ax.legend(frameon=False, fontsize=8)
     crit = finest["steady_criterion"].iloc[0] if "steady_criterion" in finest else ""
     return [figure_block(fig, out_dir, f"fig_history_{tag}", "Kinetic energy against time",
-                         f"At the finest resolution; dotted: the time the steady criterion "
+                         f"Every model {_where_finest(ns)}; dotted: the time the steady criterion "
                          f"({crit}) was first met, where it was.")]
 
 
