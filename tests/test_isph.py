@@ -535,16 +535,18 @@ def test_ppe_iterations_per_step_counts_every_step_also_across_a_resume(tmp_path
     ck = tmp_path / "ck.npz"
     first = Solver(cfg, taylor_green_state(16), series_every=4, checkpoint=ck,
                    checkpoint_every=5)
-    first.run(5 * first.dt)
+    first.run(7 * first.dt)   # "killed" two steps after its checkpoint at step 5
     second = Solver.resume(cfg, taylor_green_state(16), ck, series_every=4,
                            checkpoint_every=5)
     second.run(13 * second.dt)
-    assert len(solves) == 13 and second.state.ppe_iterations == sum(solves) > 0
+    # steps 6 and 7 ran twice; only the resumed run's count is the record's
+    counted = solves[:5] + solves[7:]
+    assert len(counted) == 13 and second.state.ppe_iterations == sum(counted) > 0
     rec = solver_metrics(second, second.state.wall_s)
-    assert rec["ppe_iterations_per_step"] == pytest.approx(sum(solves) / 13)
+    assert rec["ppe_iterations_per_step"] == pytest.approx(sum(counted) / 13)
     assert rec["ppe_iterations_from_step"] == 0
     # the series holds steps 4, 8 and 12 only
-    assert second.state.series["ppe_iterations"] == [solves[3], solves[7], solves[11]]
+    assert second.state.series["ppe_iterations"] == [counted[3], counted[7], counted[11]]
 
     with np.load(ck) as z:
         old = {k: z[k] for k in z.files if k not in ("ppe_iterations", "ppe_from_step")}

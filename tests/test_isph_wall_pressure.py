@@ -119,6 +119,7 @@ def test_sweeps_keep_the_amg_hierarchy_count_every_solve_and_resume_exactly(tmp_
     assert len(builds) == 4 and len(solves) == 60
     per_step = [sum(solves[3 * k:3 * k + 3]) for k in range(20)]
     assert full.state.series["ppe_iterations"] == per_step
+    assert full.state.ppe_iterations == sum(solves)   # every sweep's solve counted
 
     ck = tmp_path / "ck.npz"
     first = Solver(cfg, state(), domain=(np.zeros(2), np.ones(2)), checkpoint=ck,
@@ -130,6 +131,7 @@ def test_sweeps_keep_the_amg_hierarchy_count_every_solve_and_resume_exactly(tmp_
     assert second.state.step == 20
     assert np.array_equal(full.state.pos, second.state.pos)
     assert np.array_equal(full.state.pressure, second.state.pressure)
+    assert second.state.ppe_iterations == full.state.ppe_iterations
 
 
 def test_sweeps_need_the_level_blind_gradient():

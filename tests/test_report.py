@@ -197,26 +197,37 @@ def test_cavity_verdict_reports_a_partly_finished_finer_resolution():
             in text)
 
 
-def test_figures_show_each_model_at_its_own_finest_resolution():
+def test_figures_show_each_model_at_its_own_finest_resolution(tmp_path):
     """While the campaign's finest cases run, the maps, centre lines and histories
-    show every model (at its finest finished n, named in the legend), not only the
-    models that reached the finest n."""
+    show every model (at its finest finished n, named in the legend and the caption),
+    not only the models that reached the finest n."""
     import pandas as pd
 
-    from harness.report.cavity import _finest_rows, _where_finest
+    from harness.report.cavity import (_fig_history, _fig_lines, _fig_maps, _finest_rows,
+                                       _where_finest)
 
-    g = pd.DataFrame([{"model": m, "n": n} for m in ("VISC-01", "VISC-02", "VISC-03",
-                                                     "VISC-04") for n in (50, 100)]
-                     + [{"model": "VISC-01", "n": 200}, {"model": "VISC-04", "n": 200}])
+    line = np.linspace(0.0, 1.0, 11).tolist()
+    grid = np.linspace(0.0, 1.0, 5).tolist()
+    rows = [{"model": m, "n": n, "line_y": line, "line_u": line, "line_x": line,
+             "line_v": line, "grid": grid, "speed_grid": np.full((5, 5), 0.5).tolist(),
+             "series_t": line, "series_ke": line, "steady_time": None,
+             "steady_criterion": "c"}
+            for m in ("VISC-01", "VISC-02", "VISC-03", "VISC-04") for n in (50, 100)]
+    rows += [dict(rows[1], n=200), dict(rows[7], n=200)]   # VISC-01 and VISC-04 at 200
+    g = pd.DataFrame(rows)
     finest, ns, suffix = _finest_rows(g)
     assert dict(zip(finest["model"], finest["n"])) == {
         "VISC-01": 200, "VISC-02": 100, "VISC-03": 100, "VISC-04": 200}
     assert ns == [100, 200] and suffix("VISC-02") == ", n = 100"
-    assert _where_finest(ns) == "each model at its finest finished resolution (n = 100, 200)"
-    done = g[g["n"] <= 100]
-    finest, ns, suffix = _finest_rows(done)
+    where = "at its finest finished resolution (n = 100, 200)"
+    assert _where_finest(ns) == where
+    for block in (_fig_lines(g, [], True, 1000.0, tmp_path, "t")
+                  + _fig_history(g, tmp_path, "t") + _fig_maps(g, [], True, tmp_path, "t")):
+        assert f"every model {where}" in block["caption"].lower(), block["caption"]
+    (maps,) = _fig_maps(g[g["n"] <= 100], [], True, tmp_path, "t")
+    assert "every model at n = 100 (dx = 0.01)," in maps["caption"]
+    _, ns, suffix = _finest_rows(g[g["n"] <= 100])
     assert ns == [100] and suffix("VISC-01") == ""
-    assert _where_finest(ns) == "at n = 100 (dx = 0.01)"
 
 
 def test_a_setting_fixed_at_each_resolution_is_part_of_the_series_not_a_variant():
@@ -265,3 +276,19 @@ def test_table_html_is_the_same_for_the_same_table():
     df = pd.DataFrame({"err": [1e-3, 2e-4], "model": ["VISC-01", "VISC-03"]})
     assert table_html(df) == table_html(df.copy())
     assert table_html(df) != table_html(df.assign(err=[1e-3, 3e-4]))
+
+
+def test_flow_ranking_waits_for_every_model_at_the_finest_resolution():
+    """A flow suite whose finest cases are still running ranks at the finest n where
+    every model has a result, not among the few finished at the finest n."""
+    import pandas as pd
+
+    from harness.report.flows import _best
+
+    g = pd.DataFrame([{"model": m, "n": n, "err": e / n}
+                      for m, e in (("VISC-01", 2.0), ("VISC-03", 1.0), ("VISC-04", 3.0))
+                      for n in (20, 40)] + [{"model": "VISC-04", "n": 80, "err": 1e-9}])
+    text = _best(g, "err")
+    assert text.startswith("At the finest resolution with every model's result (n = 40)")
+    assert text.index("VISC-03") < text.index("VISC-01") < text.index("VISC-04")
+    assert _best(g[g["n"] <= 40], "err").startswith("At the finest resolution (n = 40)")

@@ -152,8 +152,8 @@ def solver_metrics(solver, wall) -> dict:
         # (the cavity's 10) those are the steps furthest from an AMG rebuild, so this
         # overstates the mean over all steps (cylinder, dx = 0.005: 27.5 against 24.7)
         "ppe_iterations_mean": float(np.mean(s["ppe_iterations"])) if s["ppe_iterations"] else 0.0,
-        # over every step from ppe_iterations_from_step on (> 0: resumed from a
-        # checkpoint written before 2026-12-15 kept the count), every solve included
+        # over every step from ppe_iterations_from_step on, every solve included (> 0:
+        # resumed from a checkpoint without the count, written before commit 2dbbeb5)
         "ppe_iterations_per_step": (float(solver.ppe_iterations_per_step)
                                     if np.isfinite(solver.ppe_iterations_per_step) else None),
         "ppe_iterations_from_step": int(solver.state.ppe_from_step),

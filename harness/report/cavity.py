@@ -230,7 +230,7 @@ def _finest_rows(g):
     """Each model's result at its own finest resolution (one row per model), the
     resolutions, and a label suffix for a model: ", n = 100" when the models' finest
     resolutions differ (a campaign whose finest cases are still running), else ""."""
-    finest = g.sort_values("n").groupby("model", sort=False).tail(1)
+    finest = g.sort_values("n", kind="stable").groupby("model", sort=False).tail(1)
     ns = sorted({int(n) for n in finest["n"]})
 
     def suffix(model):
@@ -240,14 +240,17 @@ def _finest_rows(g):
 
 
 def _where_finest(ns) -> str:
+    """Where "every model ..." was taken, for a caption."""
     if len(ns) == 1:
         return f"at n = {ns[0]} (dx = {1 / ns[0]:g})"
-    return ("each model at its finest finished resolution (n = "
-            + ", ".join(map(str, ns)) + ")")
+    return "at its finest finished resolution (n = " + ", ".join(map(str, ns)) + ")"
 
 
 def _fig_maps(g, refs, cylinder, out_dir, tag):
-    finest, ns, _ = _finest_rows(g)
+    finest, _, _ = _finest_rows(g)
+    finest = finest[finest["speed_grid"].map(lambda v: isinstance(v, list))] \
+        if "speed_grid" in finest else finest.iloc[:0]
+    ns = sorted({int(n) for n in finest["n"]})
     models = _models(finest["model"])
     panels = [(f"OpenFOAM {refs[-1].metadata['mesh']['label']}", refs[-1].grid["x"],
                refs[-1].grid["y"], refs[-1].grid["umag"])] if refs else []
@@ -258,6 +261,8 @@ def _fig_maps(g, refs, cylinder, out_dir, tag):
         s = np.array(r["speed_grid"], dtype=float)
         gr = np.array(r["grid"], dtype=float)
         panels.append((f"{model}, n = {int(r['n'])}", gr, gr, s))
+    if not panels:
+        return []
     fig, axes = plt.subplots(1, len(panels), figsize=(3.3 * len(panels) + 1, 3.5),
                              squeeze=False, layout="constrained")
     levels = np.linspace(0, 1, 21)
@@ -269,7 +274,7 @@ def _fig_maps(g, refs, cylinder, out_dir, tag):
     fig.colorbar(cs, ax=axes[0].tolist(), shrink=0.85, label="|u| / U0")
     fig_no = "12" if cylinder else "8"
     return [figure_block(fig, out_dir, f"fig_maps_{tag}", f"Velocity amplitude (Figure {fig_no})",
-                         "|u| of the finest OpenFOAM reference and of every model, "
+                         "|u| of the finest OpenFOAM reference and of every model "
                          + _where_finest(ns) + ", same colour scale (SPH: Shepard "
                          "interpolation on a 51 x 51 grid).")]
 

@@ -98,13 +98,20 @@ def _tables(df, kind):
 
 
 def _best(g, metric):
+    """The ranking at the finest n among those where the most models have a value
+    (while a suite's finest cases run, a ranking there would leave models out)."""
     if metric not in g or g.empty:
         return ""
-    finest = g[g["n"] == g["n"].max()]
-    order = finest.sort_values(metric)
+    g = g.dropna(subset=[metric])
+    if g.empty:
+        return ""
+    count = g.groupby("n")["model"].nunique()
+    n = max(count.index, key=lambda k: (count[k], k))
+    order = g[g["n"] == n].sort_values(metric, kind="stable")
     parts = [f"{r.model} ({getattr(r, metric):.2e})" for r in order.itertuples()]
-    return (f"At the finest resolution (n = {int(g['n'].max())}), by {metric}, best first: "
-            + " < ".join(parts) + ".")
+    where = ("At the finest resolution" if n == g["n"].max()
+             else "At the finest resolution with every model's result")
+    return f"{where} (n = {int(n)}), by {metric}, best first: " + " < ".join(parts) + "."
 
 
 #: line styles of the variant combinations (colour and marker are the model's);
