@@ -292,3 +292,20 @@ def test_flow_ranking_waits_for_every_model_at_the_finest_resolution():
     assert text.startswith("At the finest resolution with every model's result (n = 40)")
     assert text.index("VISC-03") < text.index("VISC-01") < text.index("VISC-04")
     assert _best(g[g["n"] <= 40], "err").startswith("At the finest resolution (n = 40)")
+
+
+def test_flow_curves_show_every_case_at_its_own_finest_resolution():
+    """The decay and profile figures take each model's (and variant's) finest
+    finished n, so a half-finished finest resolution does not hide the others."""
+    import pandas as pd
+
+    from harness.report.flows import _finest_per_case
+
+    rows = [{"kind": "taylor_green", "model": m, "n": n, "shift_a": a}
+            for m in ("VISC-01", "VISC-03") for n in (50, 100) for a in (2.0, 20.0)]
+    rows.append({"kind": "taylor_green", "model": "VISC-03", "n": 150, "shift_a": 20.0})
+    finest, ns = _finest_per_case(pd.DataFrame(rows))
+    got = sorted((r.model, r.shift_a, r.n) for r in finest.itertuples())
+    assert got == [("VISC-01", 2.0, 100), ("VISC-01", 20.0, 100),
+                   ("VISC-03", 2.0, 100), ("VISC-03", 20.0, 150)]
+    assert ns == [100, 150]

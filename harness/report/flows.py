@@ -269,8 +269,20 @@ def _error_vs_dt(df, kind, out_dir):
                          "scheme flattens out as dt falls." + _facet_text(facets))]
 
 
+def _finest_per_case(df):
+    """Each model's and variant's row at its own finest n (while a suite's finest
+    cases run, the unfinished ones then still show at the n below), and the
+    resolutions shown, for the caption."""
+    order = df.sort_values("n", kind="stable")
+    tags = order[["model"] + varied_params(df)].apply(lambda col: col.map(repr))
+    finest = order[~tags.duplicated(keep="last")]
+    return finest, sorted({int(n) for n in finest["n"]})
+
+
 def _curves(df, kind, out_dir):
-    finest = df[df["n"] == df["n"].max()]
+    finest, ns = _finest_per_case(df)
+    where = (f"at n = {ns[0]}" if len(ns) == 1 else
+             "each at its finest finished resolution (n = " + ", ".join(map(str, ns)) + ")")
     if kind == "taylor_green" and "series_t" in finest:
         fig, ax = plt.subplots(figsize=(6.5, 4), layout="constrained")
         shown = False
@@ -291,8 +303,8 @@ def _curves(df, kind, out_dir):
         ax.set_ylabel("kinetic energy")
         ax.legend(frameon=False, fontsize=8)
         return [figure_block(fig, out_dir, "fig_decay", "Kinetic-energy decay",
-                             f"Kinetic energy against time at n = {int(df['n'].max())}, "
-                             "each model, against the exact decay e^{2bt}, b = -8 pi^2/Re.")]
+                             f"Kinetic energy against time {where}, each model, "
+                             "against the exact decay e^{2bt}, b = -8 pi^2/Re.")]
     if kind in ("poiseuille", "couette"):
         tags = [("t0p1", "t = 0.1"), ("t0p2", "t = 0.2"), ("t1", "t = 1")]
         fig, axes = plt.subplots(1, 4, figsize=(15, 3.8), sharey=True, layout="constrained")
