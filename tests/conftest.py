@@ -47,3 +47,20 @@ def tiny_suite(name="tiny", description="", gate=True):
 @pytest.fixture
 def lattice():
     return make_lattice
+
+
+@pytest.fixture
+def ppe_solves(monkeypatch):
+    """The CG iterations of every PPE solve from here on, in order (a list the test
+    reads; PressureSolver.solve is wrapped for the test's duration)."""
+    from harness.isph import ppe
+
+    solves = []
+    real_solve = ppe.PressureSolver.solve
+
+    def counted(self, *args, **kw):
+        out = real_solve(self, *args, **kw)
+        solves.append(self.last_iterations)
+        return out
+    monkeypatch.setattr(ppe.PressureSolver, "solve", counted)
+    return solves

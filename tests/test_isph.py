@@ -516,21 +516,14 @@ def test_cpu_time_of_a_checkpoint_older_than_cpu_timing_counts_from_its_step(tmp
 
 
 def test_ppe_iterations_per_step_counts_every_step_also_across_a_resume(tmp_path,
-                                                                        monkeypatch):
+                                                                        ppe_solves):
     """The record's CG iterations per step sum every solve of every step, where the
     series samples only every series_every-th step (on the cavity's 10 = amg_every,
     always the step furthest from a rebuild); the count is checkpointed, and a
     checkpoint written before it was kept counts from its own step."""
     from harness.cases.isph_common import solver_metrics
 
-    solves = []
-    real_solve = ppe.PressureSolver.solve
-
-    def counted(self, *args, **kw):
-        out = real_solve(self, *args, **kw)
-        solves.append(self.last_iterations)
-        return out
-    monkeypatch.setattr(ppe.PressureSolver, "solve", counted)
+    solves = ppe_solves
     cfg = tg_config(16, amg_every=5)
     ck = tmp_path / "ck.npz"
     first = Solver(cfg, taylor_green_state(16), series_every=4, checkpoint=ck,

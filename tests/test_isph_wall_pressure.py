@@ -89,7 +89,8 @@ def test_bad_sweeps_are_clear_errors():
 
 
 def test_sweeps_keep_the_amg_hierarchy_count_every_solve_and_resume_exactly(tmp_path,
-                                                                           monkeypatch):
+                                                                           monkeypatch,
+                                                                           ppe_solves):
     """Above AMG_MIN unknowns a sweep reuses the step's hierarchy (rebuilt every
     amg_every steps, not on every solve), the ppe_iterations series counts every
     solve of a step, and a run with sweeps resumed from a checkpoint equals the
@@ -100,14 +101,7 @@ def test_sweeps_keep_the_amg_hierarchy_count_every_solve_and_resume_exactly(tmp_
     builds = []
     real = ppe._amg_hierarchy
     monkeypatch.setattr(ppe, "_amg_hierarchy", lambda a, m: builds.append(1) or real(a, m))
-    solves = []
-    real_solve = ppe.PressureSolver.solve
-
-    def counted(self, *args, **kw):
-        out = real_solve(self, *args, **kw)
-        solves.append(self.last_iterations)
-        return out
-    monkeypatch.setattr(ppe.PressureSolver, "solve", counted)
+    solves = ppe_solves
     cfg = SolverConfig(model="VISC-01", dx=1 / n, nu=0.01, gravity=(0.0, -1.0), dt=2e-3,
                        amg_every=5, wall_pressure_sweeps=2)
 
