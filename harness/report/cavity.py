@@ -28,8 +28,8 @@ import pandas as pd  # noqa: E402
 
 from .. import analysis as A  # noqa: E402
 from .common import (  # noqa: E402
-    clear_figures, ensemble_keys, figure_block, fmt_param, orders_block, slug, spread_table,
-    table_html, varied_params, write_page)
+    clear_figures, ensemble_keys, figure_block, fmt_param, orders_block, rank_n, slug,
+    spread_table, table_html, varied_params, write_page)
 from .figures import _models, model_style  # noqa: E402
 
 GHIA_METRICS = [("err_u_min", "Err = |u_min - u_min,Ghia|"),
@@ -105,16 +105,6 @@ def _metric_table(g, metrics):
     return table
 
 
-def _rank_n(g, metric) -> tuple[int, bool]:
-    """The finest n among those where the most models have a value of ``metric``
-    (a ranking over a half-finished resolution would compare fewer models), and
-    whether every model with a value anywhere has one there."""
-    g = g.dropna(subset=[metric])
-    count = g.groupby("n")["model"].nunique()
-    n = max(count.index, key=lambda k: (count[k], k))   # most models, then finest
-    return int(n), bool(count[n] == g["model"].nunique())
-
-
 def _ranking(g, metric, n):
     finest = g[g["n"] == n].dropna(subset=[metric]).sort_values(metric)
     return list(finest.itertuples())
@@ -134,7 +124,7 @@ def _verdict(g, cylinder, metrics, re=1000.0) -> list[dict]:
         return blocks
     if g[key].isna().all():
         return blocks
-    n_max, complete = _rank_n(g, key)
+    n_max, complete = rank_n(g, key)
     rank = _ranking(g, key, n_max)
     if not rank:
         return blocks

@@ -129,6 +129,16 @@ def case_params(record: dict) -> list:
     return [f.name for f in dataclasses.fields(cls)] if cls is not None else []
 
 
+def rank_n(g, metric) -> tuple[int, bool]:
+    """The finest n among those where the most models have a value of ``metric``
+    (a ranking over a half-finished resolution would compare fewer models), and
+    whether every model with a value anywhere has one there."""
+    g = g.dropna(subset=[metric])
+    count = g.groupby("n")["model"].nunique()
+    n = max(count.index, key=lambda k: (count[k], k))   # most models, then finest
+    return int(n), bool(count[n] == g["model"].nunique())
+
+
 def varied_params(df):
     """Case parameters other than model and n that vary within the records: the
     fields of the records' case class (:data:`harness.cases.KINDS`), so a new case

@@ -18,8 +18,8 @@ import pandas as pd  # noqa: E402
 
 from .. import analysis as A  # noqa: E402
 from .common import (  # noqa: E402
-    clear_figures, ensemble_keys, figure_block, fmt_param, orders_block, spread_table,
-    table_html, varied_params, write_page)
+    clear_figures, ensemble_keys, figure_block, fmt_param, orders_block, rank_n,
+    spread_table, table_html, varied_params, write_page)
 from .figures import model_style  # noqa: E402
 
 #: per kind: (metric, label) pairs tabulated and plotted against n
@@ -105,8 +105,7 @@ def _best(g, metric):
     g = g.dropna(subset=[metric])
     if g.empty:
         return ""
-    count = g.groupby("n")["model"].nunique()
-    n = max(count.index, key=lambda k: (count[k], k))
+    n, _ = rank_n(g, metric)
     order = g[g["n"] == n].sort_values(metric, kind="stable")
     parts = [f"{r.model} ({getattr(r, metric):.2e})" for r in order.itertuples()]
     where = ("At the finest resolution" if n == g["n"].max()
