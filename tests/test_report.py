@@ -203,8 +203,8 @@ def test_figures_show_each_model_at_its_own_finest_resolution(tmp_path):
     not only the models that reached the finest n."""
     import pandas as pd
 
-    from harness.report.cavity import (_fig_history, _fig_lines, _fig_maps, _finest_rows,
-                                       _where_finest)
+    from harness.report.cavity import _fig_history, _fig_lines, _fig_maps, _finest_rows
+    from harness.report.common import where_finest
 
     line = np.linspace(0.0, 1.0, 11).tolist()
     grid = np.linspace(0.0, 1.0, 5).tolist()
@@ -220,7 +220,7 @@ def test_figures_show_each_model_at_its_own_finest_resolution(tmp_path):
         "VISC-01": 200, "VISC-02": 100, "VISC-03": 100, "VISC-04": 200}
     assert ns == [100, 200] and suffix("VISC-02") == ", n = 100"
     where = "at its finest finished resolution (n = 100, 200)"
-    assert _where_finest(ns) == where
+    assert where_finest(ns) == where
     for block in (_fig_lines(g, [], True, 1000.0, tmp_path, "t")
                   + _fig_history(g, tmp_path, "t") + _fig_maps(g, [], True, tmp_path, "t")):
         assert f"every model {where}" in block["caption"].lower(), block["caption"]
@@ -294,18 +294,26 @@ def test_flow_ranking_waits_for_every_model_at_the_finest_resolution():
     assert _best(g[g["n"] <= 40], "err").startswith("At the finest resolution (n = 40)")
 
 
-def test_flow_curves_show_every_case_at_its_own_finest_resolution():
+def test_flow_curves_show_every_case_at_its_own_finest_resolution(tmp_path):
     """The decay and profile figures take each model's (and variant's) finest
     finished n, so a half-finished finest resolution does not hide the others."""
     import pandas as pd
 
-    from harness.report.flows import _finest_per_case
+    from harness.report.common import finest_each, varied_params
+    from harness.report.flows import _curves
 
-    rows = [{"kind": "taylor_green", "model": m, "n": n, "shift_a": a}
+    t = [0.0, 1.0, 2.0]
+    rows = [{"kind": "taylor_green", "model": m, "n": n, "shift_a": a, "series_t": t,
+             "series_ke": [1.0, 0.5, 0.25], "series_ke_exact": [1.0, 0.5, 0.25]}
             for m in ("VISC-01", "VISC-03") for n in (50, 100) for a in (2.0, 20.0)]
-    rows.append({"kind": "taylor_green", "model": "VISC-03", "n": 150, "shift_a": 20.0})
-    finest, ns = _finest_per_case(pd.DataFrame(rows))
+    rows.append(dict(rows[-1], n=150))
+    df = pd.DataFrame(rows)
+    assert varied_params(df) == ["shift_a"]
+    finest, ns = finest_each(df, ["model"] + varied_params(df))
     got = sorted((r.model, r.shift_a, r.n) for r in finest.itertuples())
     assert got == [("VISC-01", 2.0, 100), ("VISC-01", 20.0, 100),
                    ("VISC-03", 2.0, 100), ("VISC-03", 20.0, 150)]
     assert ns == [100, 150]
+    (block,) = _curves(df, "taylor_green", tmp_path)
+    assert "each model at its finest finished resolution (n = 100, 150)" in block["caption"]
+    assert (tmp_path / "fig_decay.png").is_file()

@@ -28,8 +28,8 @@ import pandas as pd  # noqa: E402
 
 from .. import analysis as A  # noqa: E402
 from .common import (  # noqa: E402
-    clear_figures, ensemble_keys, figure_block, fmt_param, orders_block, rank_n, slug,
-    spread_table, table_html, varied_params, write_page)
+    clear_figures, ensemble_keys, figure_block, finest_each, fmt_param, orders_block,
+    rank_n, slug, spread_table, table_html, varied_params, where_finest, write_page)
 from .figures import _models, model_style  # noqa: E402
 
 GHIA_METRICS = [("err_u_min", "Err = |u_min - u_min,Ghia|"),
@@ -217,23 +217,15 @@ def _fig_vectors(g, cylinder, out_dir, tag):
 
 
 def _finest_rows(g):
-    """Each model's result at its own finest resolution (one row per model), the
+    """Each model's result at its own finest resolution (:func:`finest_each`), the
     resolutions, and a label suffix for a model: ", n = 100" when the models' finest
     resolutions differ (a campaign whose finest cases are still running), else ""."""
-    finest = g.sort_values("n", kind="stable").groupby("model", sort=False).tail(1)
-    ns = sorted({int(n) for n in finest["n"]})
+    finest, ns = finest_each(g, ["model"])
 
     def suffix(model):
         n = int(finest.loc[finest["model"] == model, "n"].iloc[0])
         return f", n = {n}" if len(ns) > 1 else ""
     return finest, ns, suffix
-
-
-def _where_finest(ns) -> str:
-    """Where "every model ..." was taken, for a caption."""
-    if len(ns) == 1:
-        return f"at n = {ns[0]} (dx = {1 / ns[0]:g})"
-    return "at its finest finished resolution (n = " + ", ".join(map(str, ns)) + ")"
 
 
 def _fig_maps(g, refs, cylinder, out_dir, tag):
@@ -265,7 +257,7 @@ def _fig_maps(g, refs, cylinder, out_dir, tag):
     fig_no = "12" if cylinder else "8"
     return [figure_block(fig, out_dir, f"fig_maps_{tag}", f"Velocity amplitude (Figure {fig_no})",
                          "|u| of the finest OpenFOAM reference and of every model "
-                         + _where_finest(ns) + ", same colour scale (SPH: Shepard "
+                         + where_finest(ns) + ", same colour scale (SPH: Shepard "
                          "interpolation on a 51 x 51 grid).")]
 
 
@@ -338,7 +330,7 @@ def _fig_lines(g, refs, cylinder, re, out_dir, tag):
     return [figure_block(fig, out_dir, f"fig_lines_{tag}", f"Centre-line velocities "
                          f"(Figure {fig_no})",
                          "u along x = 0.5 and v along y = 0.5, every model "
-                         + _where_finest(ns) + ", with the finest OpenFOAM reference"
+                         + where_finest(ns) + ", with the finest OpenFOAM reference"
                          + (" and Ghia et al.'s points (flagged misprints left out)"
                             if ghia is not None else "")
                          + ("; bottom: enlarged where the profiles bend most." if of else
@@ -434,7 +426,7 @@ def _fig_history(g, out_dir, tag):
     ax.legend(frameon=False, fontsize=8)
     crit = finest["steady_criterion"].iloc[0] if "steady_criterion" in finest else ""
     return [figure_block(fig, out_dir, f"fig_history_{tag}", "Kinetic energy against time",
-                         f"Every model {_where_finest(ns)}; dotted: the time the steady criterion "
+                         f"Every model {where_finest(ns)}; dotted: the time the steady criterion "
                          f"({crit}) was first met, where it was.")]
 
 

@@ -139,6 +139,24 @@ def rank_n(g, metric) -> tuple[int, bool]:
     return int(n), bool(count[n] == g["model"].nunique())
 
 
+def finest_each(df, keys):
+    """One row per distinct value of the columns ``keys`` (e.g. the model, or the
+    model and each varied parameter): the one at its own finest n.  While a
+    campaign's finest cases run, the unfinished ones so still show at the n below.
+    Returns the rows and the resolutions among them, for a caption."""
+    order = df.sort_values("n", kind="stable")
+    tags = order[list(keys)].apply(lambda col: col.map(repr))
+    finest = order[~tags.duplicated(keep="last")]
+    return finest, sorted({int(n) for n in finest["n"]})
+
+
+def where_finest(ns) -> str:
+    """Where "every model ..." of a figure was taken (see :func:`finest_each`)."""
+    if len(ns) == 1:
+        return f"at n = {ns[0]} (dx = {1 / ns[0]:g})"
+    return "at its finest finished resolution (n = " + ", ".join(map(str, ns)) + ")"
+
+
 def varied_params(df):
     """Case parameters other than model and n that vary within the records: the
     fields of the records' case class (:data:`harness.cases.KINDS`), so a new case

@@ -18,8 +18,8 @@ import pandas as pd  # noqa: E402
 
 from .. import analysis as A  # noqa: E402
 from .common import (  # noqa: E402
-    clear_figures, ensemble_keys, figure_block, fmt_param, orders_block, rank_n,
-    spread_table, table_html, varied_params, write_page)
+    clear_figures, ensemble_keys, figure_block, finest_each, fmt_param, orders_block,
+    rank_n, spread_table, table_html, varied_params, where_finest, write_page)
 from .figures import model_style  # noqa: E402
 
 #: per kind: (metric, label) pairs tabulated and plotted against n
@@ -268,20 +268,9 @@ def _error_vs_dt(df, kind, out_dir):
                          "scheme flattens out as dt falls." + _facet_text(facets))]
 
 
-def _finest_per_case(df):
-    """Each model's and variant's row at its own finest n (while a suite's finest
-    cases run, the unfinished ones then still show at the n below), and the
-    resolutions shown, for the caption."""
-    order = df.sort_values("n", kind="stable")
-    tags = order[["model"] + varied_params(df)].apply(lambda col: col.map(repr))
-    finest = order[~tags.duplicated(keep="last")]
-    return finest, sorted({int(n) for n in finest["n"]})
-
-
 def _curves(df, kind, out_dir):
-    finest, ns = _finest_per_case(df)
-    where = (f"at n = {ns[0]}" if len(ns) == 1 else
-             "each at its finest finished resolution (n = " + ", ".join(map(str, ns)) + ")")
+    finest, ns = finest_each(df, ["model"] + varied_params(df))
+    where = where_finest(ns)
     if kind == "taylor_green" and "series_t" in finest:
         fig, ax = plt.subplots(figsize=(6.5, 4), layout="constrained")
         shown = False
@@ -302,7 +291,7 @@ def _curves(df, kind, out_dir):
         ax.set_ylabel("kinetic energy")
         ax.legend(frameon=False, fontsize=8)
         return [figure_block(fig, out_dir, "fig_decay", "Kinetic-energy decay",
-                             f"Kinetic energy against time {where}, each model, "
+                             f"Kinetic energy against time, each model {where}, "
                              "against the exact decay e^{2bt}, b = -8 pi^2/Re.")]
     if kind in ("poiseuille", "couette"):
         tags = [("t0p1", "t = 0.1"), ("t0p2", "t = 0.2"), ("t1", "t = 1")]
@@ -327,7 +316,7 @@ def _curves(df, kind, out_dir):
         axes[0].set_ylabel("y")
         return [figure_block(fig, out_dir, "fig_profiles", "Velocity profiles",
                              "Particle velocities u_x against y (dots) at t = 0.1, 0.2 and 1 "
-                             "with the series solution (lines), finest resolution. The series "
+                             f"with the series solution (lines), each model {where}. The series "
                              "is evaluated by harness.cases.channel for the plot only.")]
     if kind == "hydrostatic" and "profile_p" in finest:
         fig, ax = plt.subplots(figsize=(6, 4), layout="constrained")
@@ -344,8 +333,8 @@ def _curves(df, kind, out_dir):
         ax.legend(frameon=False, fontsize=8)
         return [figure_block(fig, out_dir, "fig_pressure", "Pressure against depth",
                              "Fluid-particle pressure (mean removed) against height at t_end, "
-                             "every case at the finest resolution overlaid (one colour per "
-                             "model), with the hydrostatic line.")]
+                             f"every case {where} overlaid (one colour per model), with "
+                             "the hydrostatic line.")]
     return []
 
 
