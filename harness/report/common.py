@@ -153,7 +153,7 @@ def finest_each(df, keys):
 def where_finest(ns) -> str:
     """Where "every model ..." of a figure was taken (see :func:`finest_each`)."""
     if len(ns) == 1:
-        return f"at n = {ns[0]} (dx = {1 / ns[0]:g})"
+        return f"at n = {ns[0]} (dx = {1 / ns[0]:.3g})"
     return "at its finest finished resolution (n = " + ", ".join(map(str, ns)) + ")"
 
 
