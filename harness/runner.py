@@ -27,7 +27,7 @@ from pathlib import Path
 from tqdm import tqdm
 
 from .cases import case_id
-from .cases.base import case_fields, fill_id_neutral
+from .cases.base import case_fields, fill_id_neutral, stale_record
 from .provenance import provenance
 
 
@@ -54,9 +54,12 @@ class Store:
         except (FileNotFoundError, json.JSONDecodeError):
             return None
 
-    def is_done(self, suite: str, cid: str) -> bool:
+    def is_done(self, suite: str, cid: str, cls=None) -> bool:
+        """A finished record of the case; with its class ``cls``, not a stale one
+        (:func:`~harness.cases.base.stale_record`)."""
         rec = self.read(suite, cid)
-        return rec is not None and rec.get("status") == "ok"
+        return (rec is not None and rec.get("status") == "ok"
+                and not (cls is not None and stale_record(cls, rec)))
 
     def write(self, record: dict) -> Path:
         d = self.suite_dir(record["suite"])
@@ -270,7 +273,7 @@ def run_suite(suite, store: Store, *, jobs: int = 1, force: bool = False,
         shutil.rmtree(workdir, ignore_errors=True)
     todo = []
     for case in suite.cases:
-        if not force and store.is_done(suite.name, case_id(case)):
+        if not force and store.is_done(suite.name, case_id(case), type(case)):
             summary.skipped += 1
         else:
             todo.append(case)
@@ -312,7 +315,8 @@ def run_suite(suite, store: Store, *, jobs: int = 1, force: bool = False,
 
 
 def suite_records(suite, store: Store) -> list[dict]:
-    """The stored records of the suite's current cases (stale ones ignored).
+    """The stored records of the suite's current cases (records of other ids, and
+    records from before a scheme change of their kind, ignored).
 
     A case kind with a ``rescore(record)`` (the cavity) recomputes its
     comparisons with reference data here, so that every record read is
@@ -323,6 +327,7 @@ def suite_records(suite, store: Store) -> list[dict]:
     records = store.records(suite.name, ids=suite.ids())
     cls = KINDS.get(suite.kind)
     if cls is not None:
+        records = [r for r in records if not stale_record(cls, r)]
         fill_id_neutral(cls, records)
     rescore = getattr(cls, "rescore", None)
     if rescore is None:

@@ -34,10 +34,14 @@ def test_sweeps_iterate_towards_the_wall_consistent_pressure():
     """From p = 0 the first PPE sees wall pressures holding only the gravity term.
     Each sweep re-extrapolates them from the last solve: a fixed-point iteration
     whose limit is the hydrostatic pressure, so the error must fall with every
-    sweep (measured 0.43, 0.39, 0.35, 0.27, 0.14 for 0, 1, 2, 4, 8 at n = 20;
-    the smooth mode converges slowly, about 0.9 per sweep)."""
+    sweep (measured 0.44, 0.41, 0.38, 0.33, 0.25, 0.13 for 0, 1, 2, 4, 8, 16 at
+    n = 20; the smooth mode converges slowly, about 0.93 per sweep.  With the walls
+    at u_w in div u* (wall_prediction = "fixed", before 2026-12-17) it was faster,
+    0.43 ... 0.085: that div u* carried the wall-normal gradient a second time, which
+    speeds the way from p = 0 but leaves a fixed point that is not hydrostatic,
+    tests/test_isph_wall_prediction.py)."""
     errors = []
-    for k in (0, 1, 2, 4, 8):
+    for k in (0, 1, 2, 4, 8, 16):
         err, mean = one_step_pressure_error(20, k)
         errors.append(err)
         if k:
@@ -48,10 +52,10 @@ def test_sweeps_iterate_towards_the_wall_consistent_pressure():
 
 def test_one_sweep_lets_the_impulsive_start_find_the_hydrostatic_pressure():
     """The hydrostatic suite's failing case, in small: from p = 0 with the CFL step
-    the lagged walls leave a transient that is still 1.9 % of rho g H at t = 1
-    (n = 40; 2.7 % at n = 60). One sweep brings it to 0.40 %, near the 0.28 % at
-    which the start at rest holds it. The bounds: half the lagged value's 1.9 %
-    above, 1.5 times the swept 0.40 % below."""
+    the lagged walls leave a transient that is still 2.1 % of rho g H at t = 1
+    (VISC-03, n = 40; 2.4 % at n = 60; 1.9 and 2.7 % with the walls at u_w in
+    div u*, before 2026-12-17). One sweep brings it to 0.12 % (0.40 % before).
+    The bounds: half the lagged value above, 5 times the swept value below."""
     lagged = HydrostaticCase(model="VISC-03", n=40, start="impulsive").run()
     swept = HydrostaticCase(model="VISC-03", n=40, start="impulsive",
                             wall_pressure_sweeps=1).run()

@@ -336,3 +336,45 @@ def test_periodic_box_without_ghosts(model, amplitude):
     mine[4 * len(pos):5 * len(pos)] = True  # the (0, 0) shift
     ref = op.laplacian(model, big, fb, dx**2, h, targets=mine)[mine]
     assert np.allclose(per, ref, rtol=1e-10, atol=1e-10 * np.abs(ref).max())
+
+
+def _taylor_green_mode_scale(model, n, amplitude=0.0, seed=1):
+    """lap u projected on -8 pi^2 u for the Taylor-Green mode on a periodic n^2 box:
+    the factor by which the model's viscous term speeds up the decay."""
+    from harness import particles
+    from harness.kernels import support_radius
+    from harness.neighbours import find_neighbours
+
+    dx, h = 1.0 / n, 1.3 / n
+    pos, _ = particles.lattice(n, 2, pad=0)
+    if amplitude:
+        pos = particles.perturb(pos, dx, amplitude, seed=seed) % 1.0
+    u = -np.cos(2 * np.pi * pos[:, 0]) * np.sin(2 * np.pi * pos[:, 1])
+    exact = -8 * np.pi**2 * u
+    nb = find_neighbours(pos, support_radius("cubic", h), period=(1.0, 1.0))
+    lap = op.laplacian(model, pos, u, dx**2, h, neighbours=nb)
+    return float(lap @ exact / (exact @ exact))
+
+
+def test_visc01_keeps_its_lattice_sum_excess_on_the_taylor_green_mode():
+    """Why VISC-01's Taylor-Green errors on the lattice level off (README, Taylor-Green).
+
+    On the lattice at h = 1.3 dx VISC-01's viscous term of the Taylor-Green mode is
+    too strong by the lattice-sum error, and that does not fall with n: measured
+    +0.61, +0.94, +1.00, +1.02 % at 50^2, 100^2, 150^2, 200^2, towards the 1.04 % of
+    its quadratic-field plateau (test above), while VISC-03's error falls at second
+    order (-0.43, -0.11, -0.048, -0.027 %).  The excess depends on the layout, not
+    on n: disorder of +-0.3 dx (amplitude 0.6) at 100^2 takes it to -1.3 and -0.5 %
+    (two seeds; VISC-03: -0.01 %).  So VISC-01's decay rate
+    on the lattice carries a bias near +1 % that the rest of the scheme can offset
+    but resolution cannot remove.  Bounds: VISC-01 between 0.8 and 1.2 % at 100^2
+    and 200^2 and not smaller at 200^2; VISC-03 at least 3.5 times smaller at 200^2
+    than at 100^2 (4 for second order); the disordered VISC-01 below +0.5 % for both
+    seeds."""
+    v1 = {n: _taylor_green_mode_scale("VISC-01", n) - 1 for n in (100, 200)}
+    v3 = {n: _taylor_green_mode_scale("VISC-03", n) - 1 for n in (100, 200)}
+    assert 0.008 < v1[100] < 0.012 and 0.008 < v1[200] < 0.012, v1
+    assert v1[200] >= v1[100], v1
+    assert abs(v3[100]) > 3.5 * abs(v3[200]), v3
+    for seed in (1, 2):
+        assert _taylor_green_mode_scale("VISC-01", 100, amplitude=0.6, seed=seed) - 1 < 0.005

@@ -17,11 +17,25 @@ def case_fields(case) -> dict:
     return out
 
 
-def id_neutral(default):
+def id_neutral(default, *, recorded_in=()):
     """A case field added after records existed: at ``default`` (which must
     reproduce the behaviour from before the field) it is left out of the id
-    hash, so finished records keep their ids and are not recomputed."""
-    return dataclasses.field(default=default, metadata={"id_omit_default": True})
+    hash, so finished records keep their ids and are not recomputed.
+
+    ``recorded_in``: case kinds in which ``default`` does *not* reproduce the
+    old behaviour (a scheme change that matters only there).  Their records from
+    before the field, which lack it, are stale (:func:`stale_record`): rerun by
+    ``harness run`` and not read, so that they are never taken for the default."""
+    return dataclasses.field(default=default, metadata={"id_omit_default": True,
+                                                        "recorded_in": tuple(recorded_in)})
+
+
+def stale_record(cls, record: dict) -> bool:
+    """True for a record of ``cls`` written before an id-neutral field whose
+    default changed the scheme for this kind (see :func:`id_neutral`)."""
+    kind = getattr(cls, "kind", None)
+    return any(kind in f.metadata.get("recorded_in", ()) and f.name not in record
+               for f in dataclasses.fields(cls))
 
 
 def fill_id_neutral(cls, records: list[dict]) -> list[dict]:

@@ -9,7 +9,7 @@ import numba
 import numpy as np
 
 from ..isph import FlowState, Solver, SolverConfig
-from ..isph.config import ALPHA_SCALINGS, DIVERGENCES, WALL_GHOSTS
+from ..isph.config import ALPHA_SCALINGS, DIVERGENCES, WALL_GHOSTS, WALL_PREDICTIONS
 from ..isph.shifting import CARRY_ORDERS
 from .base import case_id, id_neutral, require
 
@@ -38,6 +38,10 @@ class ISPHCase:
     # extra PPE solves per step with the wall pressures extrapolated from the last one
     # (0: Adami's wall pressures lag one solve, the default)
     wall_pressure_sweeps: int = id_neutral(0)
+    # the wall particles' velocity in div u*: "body_force" (u_w + dt g) or "fixed" (u_w,
+    # before 2026-12-17).  The two agree without a body force; the kinds with one keep
+    # no record from before the field (they are stale, rerun and not read)
+    wall_prediction: str = id_neutral("body_force", recorded_in=("hydrostatic", "poiseuille"))
 
     def __post_init__(self):
         validate_common(self)
@@ -70,6 +74,8 @@ def validate_common(case):
             "extra PPE solves per step: an integer >= 0 (0: wall pressures lag one solve)")
     require(case.divergence in DIVERGENCES, "divergence", case.divergence,
             "'plain' (Eq. 4) or 'corrected' (trace of the corrected gradient)")
+    require(case.wall_prediction in WALL_PREDICTIONS, "wall_prediction", case.wall_prediction,
+            "'body_force' (walls at u_w + dt g in div u*) or 'fixed' (at u_w)")
 
 
 def config_for(case, *, nu, u_ref, gravity=(0.0, 0.0), period=()):
@@ -79,7 +85,8 @@ def config_for(case, *, nu, u_ref, gravity=(0.0, 0.0), period=()):
                         shift_a=case.shift_a or 1.0, alpha_scaling=case.alpha_scaling,
                         shift_carry=case.shift_carry, wall_ghost=case.wall_ghost,
                         divergence=case.divergence,
-                        wall_pressure_sweeps=case.wall_pressure_sweeps)
+                        wall_pressure_sweeps=case.wall_pressure_sweeps,
+                        wall_prediction=case.wall_prediction)
 
 
 def run_solver(case, cfg, state, *, domain=None, t_end=None, stops=(), on_stop=None,

@@ -13,6 +13,8 @@ ALPHA_SCALINGS = ("step", "time", "advective")
 WALL_GHOSTS = ("adami", "mirror")
 #: the velocity divergence in the PPE source (operators.divergence)
 DIVERGENCES = ("plain", "corrected")
+#: the wall particles' velocity in div u* (SolverConfig.wall_prediction)
+WALL_PREDICTIONS = ("body_force", "fixed")
 
 
 @dataclass(frozen=True)
@@ -41,7 +43,17 @@ class SolverConfig:
     ``divergence``: div u* in the PPE source (Eq. 13), "plain" (Eq. 4) or
     "corrected" (trace of the corrected gradient, exact for linear fields; see
     :func:`harness.operators.divergence`).  The ``max_div`` series is Eq. 4's
-    either way, so that runs compare.  ``wall_pressure_sweeps``: extra PPE
+    either way, so that runs compare.  ``wall_prediction``: the wall particles'
+    velocity in that div u*: "body_force" (the default, u_w + dt g, the walls
+    predicted like the fluid, Eq. 7, without the viscous term) or "fixed" (u_w,
+    before 2026-12-17).  Adami's wall pressure (Eq. 27 there) is the pressure
+    that holds a wall particle against g - a_w, so u_w + dt g is the wall's
+    velocity before that pressure's correction, as u* is the fluid's; with "fixed"
+    the uniform dt g of every fluid particle next to a wall reads as a divergence
+    of order dt g / h, and the PPE answers it with a pressure that is not
+    hydrostatic (tank at rest, n = 20, CFL step: max |u| 1.1e-2 sqrt(gH) at
+    t = 1 against 1.2e-4; tests/test_isph_wall_prediction.py).  Without a body
+    force the two are the same.  ``wall_pressure_sweeps``: extra PPE
     solves per step, each with the wall pressures extrapolated (Adami) from the
     solve before it; 0 (the default) leaves them one solve behind.  With
     sweeps the pressure is shifted to zero fluid mean after every step, which
@@ -82,6 +94,7 @@ class SolverConfig:
     wall_ghost: str = "adami"
     divergence: str = "plain"
     wall_pressure_sweeps: int = 0
+    wall_prediction: str = "body_force"
     reorder_every: int = 100
     period: tuple = field(default_factory=tuple)
 
@@ -97,7 +110,8 @@ class SolverConfig:
         for name, allowed in (("alpha_scaling", ALPHA_SCALINGS), ("ppe_amg", AMG_METHODS),
                               ("ppe_cycle", PPE_CYCLES),
                               ("shift_carry", CARRY_ORDERS), ("wall_ghost", WALL_GHOSTS),
-                              ("divergence", DIVERGENCES)):
+                              ("divergence", DIVERGENCES),
+                              ("wall_prediction", WALL_PREDICTIONS)):
             value = getattr(self, name)
             if value not in allowed:
                 raise ValueError(f"{name} must be one of {', '.join(map(str, allowed))}, "
@@ -168,8 +182,10 @@ class SolverConfig:
         grows as 1/dt.  Where the particles disorder this is noise
         (Taylor-Green, 50^2, VISC-03, A = 20, dt = 0.00025: decay rate 3.8 %
         too fast, L1 6.9 %; with alpha = 0: 0.45 %, 1.1 %); where they stay
-        ordered it is what damps the drift (the hydrostatic tank's spurious
-        velocity falls as dt^2-3 with it and only as dt without it).
+        ordered it damped the hydrostatic tank's drift while the walls sat at
+        u_w in div u* (``wall_prediction = "fixed"``: spurious velocity 8.7e-5
+        with it and 1.3e-3 without at dt = 0.002); with the walls predicted the
+        drift is 8.7e-7 with it and 1.6e-6 with "time" (VISC-03, n = 20).
 
         "time": ``alpha dt / limit_step`` below the limit step, so the
         relaxation time stays limit_step / alpha whatever dt (Taylor-Green

@@ -9,7 +9,7 @@ One step, from (r_n, u_n, p_n):
 3. neighbours at r*; wall pressures extrapolated from the last pressure;
    density ratio rho*/rho_0 (Eq. 1 summation over the reference density of
    t = 0) and div u* (Eq. 4, or the corrected divergence; walls at their
-   prescribed velocity);
+   predicted velocity u_w + dt g, or at u_w, ``wall_prediction``);
 4. PPE (Eqs. 13-14, consistent signs, see :mod:`.ppe`) for the fluid
    pressure; wall pressures updated from it (with ``wall_pressure_sweeps``,
    that many more solves, each with the wall pressures of the last);
@@ -238,7 +238,11 @@ class Solver:
         pressure = st.pressure.copy()
         self._wall_pressure(r_star, pressure, nb_s)
         ratio = self._density(r_star, nb_s) / st.density_ref
-        div = operators.divergence(r_star, u_star, self.volume, h, kernel=kernel,
+        u_div = u_star
+        if cfg.wall_prediction == "body_force" and st.is_wall.any() and self.gvec.any():
+            u_div = u_star.copy()
+            u_div[~fluid] += dt * self.gvec
+        div = operators.divergence(r_star, u_div, self.volume, h, kernel=kernel,
                                    neighbours=nb_s, targets=fluid,
                                    corrected=cfg.divergence == "corrected")
         a, coupling, rows = ppe.assemble(r_star, self.volume, st.is_wall, self.kc,

@@ -163,7 +163,7 @@ def _legend(ax, df, variant, style):
 #: solver options that get a row of panels each in the error-against-resolution
 #: figure (the scheme compared), so the line styles are left to the flow's own
 #: parameters (start, dt, ...)
-FACETS = ("wall_pressure_sweeps", "wall_ghost", "divergence")
+FACETS = ("wall_pressure_sweeps", "wall_prediction", "wall_ghost", "divergence")
 
 
 def _facet_rows(df, variant):
