@@ -89,6 +89,10 @@ def test_bad_wall_prediction_is_a_clear_error():
         SolverConfig(model="VISC-01", dx=0.1, nu=0.01, wall_prediction="moving")
     with pytest.raises(CaseError, match="wall_prediction = 'moving'"):
         HydrostaticCase(model="VISC-01", n=20, wall_prediction="moving")
+    from harness.cases.taylor_green import TaylorGreenCase
+
+    with pytest.raises(CaseError, match="wall_prediction.*no walls"):
+        TaylorGreenCase(model="VISC-01", n=20, wall_prediction="fixed")
 
 
 @pytest.mark.parametrize("kind,stale", [("hydrostatic", True), ("couette", False)])

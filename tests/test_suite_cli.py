@@ -358,10 +358,13 @@ def test_every_committed_record_keeps_its_id():
     that id is one of its suite's current cases: a change to a case class or a
     default (a field renamed, a default moved, a base class) that would make the
     runner recompute finished campaign cases, or drop them from the committed
-    reports, fails here first."""
+    reports, fails here first.  No committed record may be stale either (run before
+    a scheme change of its kind that kept the ids, see ``id_neutral``'s
+    ``recorded_in``): the reports would silently leave it out."""
     import dataclasses
 
     from harness.cases import KINDS, case_id
+    from harness.cases.base import stale_record
 
     suites = {s.name: s for s in map(load_suite, sorted((ROOT / "suites").glob("*.toml")))}
     checked = 0
@@ -374,6 +377,7 @@ def test_every_committed_record_keeps_its_id():
             case = cls(**{k: v for k, v in rec.items() if k in names})
             assert case_id(case) == rec["case_id"] == f.stem, f
             assert f.stem in ids, f"{f}: not a case of suites/{folder.name}"
+            assert not stale_record(cls, rec), f"{f}: from before a scheme change; rerun it"
             checked += 1
     assert checked > 200  # the campaign and study records are all there
 

@@ -69,6 +69,9 @@ class TaylorGreenCase(ISPHCase):
         require(self.wall_pressure_sweeps == 0, "wall_pressure_sweeps",
                 self.wall_pressure_sweeps,
                 "has no effect in the periodic Taylor-Green box (no walls)")
+        require(self.wall_prediction == "body_force", "wall_prediction",
+                self.wall_prediction,
+                "has no effect in the periodic Taylor-Green box (no walls)")
 
     def label(self) -> str:
         dis = f"-a{self.amplitude:g}" if self.amplitude else ""

@@ -52,8 +52,14 @@ class SolverConfig:
     the uniform dt g of every fluid particle next to a wall reads as a divergence
     of order dt g / h, and the PPE answers it with a pressure that is not
     hydrostatic (tank at rest, n = 20, CFL step: max |u| 1.1e-2 sqrt(gH) at
-    t = 1 against 1.2e-4; tests/test_isph_wall_prediction.py).  Without a body
-    force the two are the same.  ``wall_pressure_sweeps``: extra PPE
+    t = 1 against 1.2e-4; tests/test_isph_wall_prediction.py).  Strictly this
+    holds for the wall-normal part, which Eq. 27's g term sets; along a wall the
+    extrapolated pressure follows the fluid's, so dt g is the consistent tangential
+    value only where the fluid's pressure balances g along the wall (the tank's
+    side walls), and in Poiseuille (g along the walls, p flat) it would be u_w.
+    The tangential wall value enters div u* only through the lattice's asymmetry:
+    it moved Poiseuille's velocities by at most 1e-6 over 300 steps (n = 20, a
+    reviewing helper).  Without a body force the two are the same.  ``wall_pressure_sweeps``: extra PPE
     solves per step, each with the wall pressures extrapolated (Adami) from the
     solve before it; 0 (the default) leaves them one solve behind.  With
     sweeps the pressure is shifted to zero fluid mean after every step, which
