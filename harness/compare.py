@@ -6,6 +6,9 @@ relative change ``(B - A) / |A|`` exceeds ``threshold``.  Compared metrics:
 error measures (keys starting ``err_``) and times (keys starting ``time_``
 and ``wall_time_s``), numeric scalars only.  Records whose status is not "ok"
 are not compared; a case whose status differs between the stores is listed.
+A record from before a scheme change of its kind that kept the ids (see
+:func:`harness.cases.base.stale_record`) counts as status "stale", so it is
+listed rather than compared with a record of the new scheme.
 No physics is recomputed: this reads JSON records only.
 """
 from __future__ import annotations
@@ -94,6 +97,16 @@ def store_suites(root) -> list[str]:
                   and any(not f.name.startswith(".") for f in p.glob("*.json")))
 
 
+def _status(record: dict):
+    from .cases import KINDS
+    from .cases.base import stale_record
+
+    cls = KINDS.get(record.get("kind"))
+    if record.get("status") == "ok" and cls is not None and stale_record(cls, record):
+        return "stale"
+    return record.get("status")
+
+
 def compare_records(suite: str, recs_a: list[dict], recs_b: list[dict],
                     threshold: float) -> SuiteComparison:
     """The changes between two lists of records of one suite."""
@@ -105,7 +118,7 @@ def compare_records(suite: str, recs_a: list[dict], recs_b: list[dict],
     for cid in sorted(set(by_a) & set(by_b)):
         ra, rb = by_a[cid], by_b[cid]
         out.matched += 1
-        sa, sb = ra.get("status"), rb.get("status")
+        sa, sb = _status(ra), _status(rb)
         if sa != sb:
             out.status_changed.append((cid, sa, sb))
         if sa != "ok" or sb != "ok":

@@ -102,3 +102,18 @@ def test_cli_compare(stores, capsys):
     assert cli.main(["compare", a, a + "-missing"]) == 2
     err = capsys.readouterr().err
     assert err.startswith("harness: error: ") and err.strip().count("\n") == 0
+
+
+def test_a_stale_record_is_listed_not_compared(tmp_path):
+    """A hydrostatic record from before ``wall_prediction`` (no such field: it ran the
+    walls at u_w) has the id of the default's case; against a new record of that id it
+    is a different scheme, so compare lists it as "stale" instead of reporting its
+    changed errors.  A Couette record without the field is the same scheme (no body
+    force) and is compared."""
+    a, b = Store(tmp_path / "a"), Store(tmp_path / "b")
+    for kind in ("hydrostatic", "couette"):
+        a.write(rec(kind, kind=kind))
+        b.write(rec(kind, kind=kind, wall_prediction="body_force", err_eq21=3.0))
+    (s,) = compare_stores(tmp_path / "a", tmp_path / "b").suites
+    assert s.status_changed == [("hydrostatic", "stale", "ok")]
+    assert [(c.case_id, c.metric) for c in s.changes] == [("couette", "err_eq21")]
