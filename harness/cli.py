@@ -244,6 +244,7 @@ def cmd_gate(args) -> int:
 def cmd_list(args) -> int:
     if args.suite:
         from .cases import case_id
+        from .cases.base import stale_record
         from .runner import Store
 
         suite = _load(args.suite)
@@ -253,6 +254,8 @@ def cmd_list(args) -> int:
             cid = case_id(case)
             rec = store.read(suite.name, cid)
             state = rec.get("status", "?") if rec else "missing"
+            if state == "ok" and stale_record(type(case), rec):
+                state = "stale"  # from before a scheme change: harness run reruns it
             print(f"{state:8s} {cid}" + ("" if rec else _progress(checkpoints / f"{cid}.npz",
                                                                     case)))
         return 0

@@ -97,7 +97,7 @@ def test_bad_wall_prediction_is_a_clear_error():
 
 @pytest.mark.parametrize("kind,stale", [("hydrostatic", True), ("couette", False)])
 def test_records_from_before_the_field_are_stale_only_where_a_body_force_acts(
-        tmp_path, kind, stale):
+        tmp_path, capsys, kind, stale):
     """A record written before ``wall_prediction`` existed lacks the field and has the
     default's id.  Where a body force acts (hydrostatic, Poiseuille) it ran the walls
     at u_w, not the default, so the runner reruns it and the reports do not read it;
@@ -117,6 +117,12 @@ def test_records_from_before_the_field_are_stale_only_where_a_body_force_acts(
     old = {k: v for k, v in record.items() if k != "wall_prediction"}
     old["from_before"] = True
     store.write(old)
+
+    from harness import cli
+
+    assert cli.main(["list", str(suite_file), "--store", str(tmp_path / "store")]) == 0
+    listed = capsys.readouterr().out.split()[0]
+    assert listed == ("stale" if stale else "ok")
 
     summary = run_suite(suite, store, progress=False)
     assert (summary.ok, summary.skipped) == ((1, 0) if stale else (0, 1))

@@ -59,9 +59,10 @@ class SolverConfig:
     side walls), and in Poiseuille (g along the walls, p flat) it would be u_w.
     The tangential wall value enters div u* only through the lattice's asymmetry:
     it moved Poiseuille's velocities by at most 1e-6 over 300 steps (n = 20, a
-    reviewing helper).  Without a body force the two are the same.  ``wall_pressure_sweeps``: extra PPE
-    solves per step, each with the wall pressures extrapolated (Adami) from the
-    solve before it; 0 (the default) leaves them one solve behind.  With
+    reviewing helper).  Without a body force the two are the same.
+    ``wall_pressure_sweeps``: extra PPE solves per step, each with the wall
+    pressures extrapolated (Adami) from the solve before it; 0 (the default)
+    leaves them one solve behind.  With
     sweeps the pressure is shifted to zero fluid mean after every step, which
     the corrected gradient does not see (so sweeps need it; see
     :class:`.solver.Solver`).  The ``ppe_iterations`` series counts every
