@@ -244,7 +244,7 @@ def cmd_gate(args) -> int:
 def cmd_list(args) -> int:
     if args.suite:
         from .cases import case_id
-        from .cases.base import stale_record
+        from .cases.base import record_status
         from .runner import Store
 
         suite = _load(args.suite)
@@ -253,9 +253,8 @@ def cmd_list(args) -> int:
         for case in suite.cases:
             cid = case_id(case)
             rec = store.read(suite.name, cid)
-            state = rec.get("status", "?") if rec else "missing"
-            if state == "ok" and stale_record(type(case), rec):
-                state = "stale"  # from before a scheme change: harness run reruns it
+            # "stale": from before a scheme change; harness run reruns it
+            state = (record_status(type(case), rec) or "?") if rec else "missing"
             print(f"{state:8s} {cid}" + ("" if rec else _progress(checkpoints / f"{cid}.npz",
                                                                     case)))
         return 0

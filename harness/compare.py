@@ -99,12 +99,9 @@ def store_suites(root) -> list[str]:
 
 def _status(record: dict):
     from .cases import KINDS
-    from .cases.base import stale_record
+    from .cases.base import record_status
 
-    cls = KINDS.get(record.get("kind"))
-    if record.get("status") == "ok" and cls is not None and stale_record(cls, record):
-        return "stale"
-    return record.get("status")
+    return record_status(KINDS.get(record.get("kind")), record)
 
 
 def compare_records(suite: str, recs_a: list[dict], recs_b: list[dict],

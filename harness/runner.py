@@ -27,7 +27,7 @@ from pathlib import Path
 from tqdm import tqdm
 
 from .cases import case_id
-from .cases.base import case_fields, fill_id_neutral, stale_record
+from .cases.base import case_fields, fill_id_neutral, record_status, stale_record
 from .provenance import provenance
 
 
@@ -58,8 +58,7 @@ class Store:
         """A finished record of the case; with its class ``cls``, not a stale one
         (:func:`~harness.cases.base.stale_record`)."""
         rec = self.read(suite, cid)
-        return (rec is not None and rec.get("status") == "ok"
-                and not (cls is not None and stale_record(cls, rec)))
+        return rec is not None and record_status(cls, rec) == "ok"
 
     def write(self, record: dict) -> Path:
         d = self.suite_dir(record["suite"])

@@ -38,6 +38,16 @@ def stale_record(cls, record: dict) -> bool:
                for f in dataclasses.fields(cls))
 
 
+def record_status(cls, record: dict):
+    """The record's status, with "stale" for a finished record of ``cls`` from
+    before a scheme change of its kind (:func:`stale_record`; ``cls`` None: as
+    stored).  What ``harness run``, ``list`` and ``compare`` go by."""
+    status = record.get("status")
+    if status == "ok" and cls is not None and stale_record(cls, record):
+        return "stale"
+    return status
+
+
 def fill_id_neutral(cls, records: list[dict]) -> list[dict]:
     """Records written before an id-neutral field existed ran at its default."""
     for f in dataclasses.fields(cls):

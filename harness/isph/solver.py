@@ -239,7 +239,7 @@ class Solver:
         self._wall_pressure(r_star, pressure, nb_s)
         ratio = self._density(r_star, nb_s) / st.density_ref
         u_div = u_star
-        if cfg.wall_prediction == "body_force" and st.is_wall.any() and self.gvec.any():
+        if cfg.wall_prediction == "body_force" and self.gvec.any():
             u_div = u_star.copy()
             u_div[~fluid] += dt * self.gvec
         div = operators.divergence(r_star, u_div, self.volume, h, kernel=kernel,
