@@ -184,34 +184,70 @@ def _visc02_printed(pos, vals, vol, h, kid, eta2, indptr, indices, rows, per, ou
 
 
 @njit(cache=True, fastmath=True, inline="always")
-def _moment_sums(pos, vals, vol, kc, eta2, indptr, indices, per, i, m, b, s, rhs, x):
+def _moment_sums(pos, vals, vol, kc, eta2, indptr, indices, per, i, m, b, s, rhs):
     """The sums of particle i shared by VISC-03 and the corrected gradient.
 
     m = sum_j w_ij x x^T (Eq. 19's matrix is -m), b = sum_j w_ij x,
     s = sum_j w_ij u_ij, rhs = sum_j w_ij (u_j - u_i) x  (x = r_j - r_i).
+
+    m and b are summed in scalars, one loop per dimension: summed into the
+    arrays, whose stores the compiler cannot keep in registers, the corrected
+    gradient took 1.6-2.3 times as long (40k particles, 2D and 3D).
     """
-    d = pos.shape[1]
     k = vals.shape[1]
-    m[:] = 0.0
-    b[:] = 0.0
     s[:] = 0.0
     rhs[:] = 0.0
+    if pos.shape[1] == 2:
+        m00 = m01 = m11 = b0 = b1 = 0.0
+        for p in range(indptr[i], indptr[i + 1]):
+            j = indices[p]
+            x0 = _sep(pos, i, j, 0, per)
+            x1 = _sep(pos, i, j, 1, per)
+            w = pair_weight(kc, x0 * x0 + x1 * x1, vol[j], eta2)
+            wx0 = w * x0
+            wx1 = w * x1
+            b0 += wx0
+            b1 += wx1
+            m00 += wx0 * x0
+            m01 += wx0 * x1
+            m11 += wx1 * x1
+            for c in range(k):
+                du = vals[j, c] - vals[i, c]
+                s[c] -= w * du
+                rhs[0, c] += wx0 * du
+                rhs[1, c] += wx1 * du
+        m[0, 0], m[0, 1], m[1, 0], m[1, 1] = m00, m01, m01, m11
+        b[0], b[1] = b0, b1
+        return
+    m00 = m01 = m02 = m11 = m12 = m22 = b0 = b1 = b2 = 0.0
     for p in range(indptr[i], indptr[i + 1]):
         j = indices[p]
-        r2 = 0.0
-        for a in range(d):
-            x[a] = _sep(pos, i, j, a, per)
-            r2 += x[a] * x[a]
-        w = pair_weight(kc, r2, vol[j], eta2)
-        for a in range(d):
-            b[a] += w * x[a]
-            for bb in range(d):
-                m[a, bb] += w * x[a] * x[bb]
+        x0 = _sep(pos, i, j, 0, per)
+        x1 = _sep(pos, i, j, 1, per)
+        x2 = _sep(pos, i, j, 2, per)
+        w = pair_weight(kc, x0 * x0 + x1 * x1 + x2 * x2, vol[j], eta2)
+        wx0 = w * x0
+        wx1 = w * x1
+        wx2 = w * x2
+        b0 += wx0
+        b1 += wx1
+        b2 += wx2
+        m00 += wx0 * x0
+        m01 += wx0 * x1
+        m02 += wx0 * x2
+        m11 += wx1 * x1
+        m12 += wx1 * x2
+        m22 += wx2 * x2
         for c in range(k):
             du = vals[j, c] - vals[i, c]
             s[c] -= w * du
-            for a in range(d):
-                rhs[a, c] += w * du * x[a]
+            rhs[0, c] += wx0 * du
+            rhs[1, c] += wx1 * du
+            rhs[2, c] += wx2 * du
+    m[0, 0], m[0, 1], m[0, 2] = m00, m01, m02
+    m[1, 0], m[1, 1], m[1, 2] = m01, m11, m12
+    m[2, 0], m[2, 1], m[2, 2] = m02, m12, m22
+    b[0], b[1], b[2] = b0, b1, b2
 
 
 @njit(parallel=True, cache=True, fastmath=True)
@@ -225,11 +261,10 @@ def _visc03(pos, vals, vol, h, kid, eta2, indptr, indices, rows, per, out):
         b = np.empty(d)
         s = np.empty(k)
         rhs = np.empty((d, k))
-        x = np.empty(d)
         minv = np.empty((d, d))
         for t in range(ch * CHUNK, min((ch + 1) * CHUNK, rows.size)):
             i = rows[t]
-            _moment_sums(pos, vals, vol, kc, eta2, indptr, indices, per, i, m, b, s, rhs, x)
+            _moment_sums(pos, vals, vol, kc, eta2, indptr, indices, per, i, m, b, s, rhs)
             tr = 0.0
             for a in range(d):
                 tr += m[a, a]
@@ -250,6 +285,68 @@ def _visc03(pos, vals, vol, h, kid, eta2, indptr, indices, rows, per, out):
                 out[i, c] = -d / tr * (2.0 * s[c] + 2.0 * gb)
 
 
+@njit(cache=True, fastmath=True, inline="always")
+def _visc04_sums(pos, vals, vol, kc, eta2, indptr, indices, per, i, m, tt):
+    """Eq. 20's sums of particle i, with q_ij = V_j F(r) / (r^2 + eta^2):
+    m = sum_j q_ij r^2 x x^T and tt = sum_j q_ij x x^T (u_i - u_j), upper
+    triangle of tt only.  m is summed in scalars, one loop per dimension, for
+    the reason given in :func:`_moment_sums`."""
+    k = vals.shape[1]
+    tt[:] = 0.0
+    if pos.shape[1] == 2:
+        m00 = m01 = m11 = 0.0
+        for p in range(indptr[i], indptr[i + 1]):
+            j = indices[p]
+            x0 = _sep(pos, i, j, 0, per)
+            x1 = _sep(pos, i, j, 1, per)
+            r2 = x0 * x0 + x1 * x1
+            q = vol[j] * f_c(kc, math.sqrt(r2)) / (r2 + eta2)
+            q00 = q * x0 * x0
+            q01 = q * x0 * x1
+            q11 = q * x1 * x1
+            m00 += q00 * r2
+            m01 += q01 * r2
+            m11 += q11 * r2
+            for c in range(k):
+                du = vals[i, c] - vals[j, c]
+                tt[0, 0, c] += q00 * du
+                tt[0, 1, c] += q01 * du
+                tt[1, 1, c] += q11 * du
+        m[0, 0], m[0, 1], m[1, 0], m[1, 1] = m00, m01, m01, m11
+        return
+    m00 = m01 = m02 = m11 = m12 = m22 = 0.0
+    for p in range(indptr[i], indptr[i + 1]):
+        j = indices[p]
+        x0 = _sep(pos, i, j, 0, per)
+        x1 = _sep(pos, i, j, 1, per)
+        x2 = _sep(pos, i, j, 2, per)
+        r2 = x0 * x0 + x1 * x1 + x2 * x2
+        q = vol[j] * f_c(kc, math.sqrt(r2)) / (r2 + eta2)
+        q00 = q * x0 * x0
+        q01 = q * x0 * x1
+        q02 = q * x0 * x2
+        q11 = q * x1 * x1
+        q12 = q * x1 * x2
+        q22 = q * x2 * x2
+        m00 += q00 * r2
+        m01 += q01 * r2
+        m02 += q02 * r2
+        m11 += q11 * r2
+        m12 += q12 * r2
+        m22 += q22 * r2
+        for c in range(k):
+            du = vals[i, c] - vals[j, c]
+            tt[0, 0, c] += q00 * du
+            tt[0, 1, c] += q01 * du
+            tt[0, 2, c] += q02 * du
+            tt[1, 1, c] += q11 * du
+            tt[1, 2, c] += q12 * du
+            tt[2, 2, c] += q22 * du
+    m[0, 0], m[0, 1], m[0, 2] = m00, m01, m02
+    m[1, 0], m[1, 1], m[1, 2] = m01, m11, m12
+    m[2, 0], m[2, 1], m[2, 2] = m02, m12, m22
+
+
 @njit(parallel=True, cache=True, fastmath=True)
 def _visc04(pos, vals, vol, h, kid, eta2, indptr, indices, rows, per, out):
     d = pos.shape[1]
@@ -258,28 +355,10 @@ def _visc04(pos, vals, vol, h, kid, eta2, indptr, indices, rows, per, out):
     for ch in prange((rows.size + CHUNK - 1) // CHUNK):
         m = np.empty((d, d))
         tt = np.empty((d, d, k))
-        x = np.empty(d)
         minv = np.empty((d, d))
         for t in range(ch * CHUNK, min((ch + 1) * CHUNK, rows.size)):
             i = rows[t]
-            m[:] = 0.0
-            tt[:] = 0.0
-            for p in range(indptr[i], indptr[i + 1]):
-                j = indices[p]
-                r2 = 0.0
-                for a in range(d):
-                    x[a] = _sep(pos, i, j, a, per)
-                    r2 += x[a] * x[a]
-                q = vol[j] * f_c(kc, math.sqrt(r2)) / (r2 + eta2)
-                for a in range(d):
-                    for bb in range(a, d):
-                        qxx = q * x[a] * x[bb]
-                        m[a, bb] += qxx * r2
-                        for c in range(k):
-                            tt[a, bb, c] += qxx * (vals[i, c] - vals[j, c])
-            for a in range(d):
-                for bb in range(a):
-                    m[a, bb] = m[bb, a]
+            _visc04_sums(pos, vals, vol, kc, eta2, indptr, indices, per, i, m, tt)
             if m[0, 0] == 0.0:
                 for c in range(k):
                     out[i, c] = 0.0
@@ -430,11 +509,10 @@ def _gradient_corrected(pos, vals, vol, h, kid, eta2, indptr, indices, rows, per
         b = np.empty(d)
         s = np.empty(k)
         rhs = np.empty((d, k))
-        x = np.empty(d)
         minv = np.empty((d, d))
         for t in range(ch * CHUNK, min((ch + 1) * CHUNK, rows.size)):
             i = rows[t]
-            _moment_sums(pos, vals, vol, kc, eta2, indptr, indices, per, i, m, b, s, rhs, x)
+            _moment_sums(pos, vals, vol, kc, eta2, indptr, indices, per, i, m, b, s, rhs)
             _inverse_sym(m, d, minv)
             for c in range(k):
                 for a in range(d):
@@ -447,21 +525,25 @@ def _gradient_corrected(pos, vals, vol, h, kid, eta2, indptr, indices, rows, per
 @njit(parallel=True, cache=True, fastmath=True)
 def _gradient_plain(pos, vals, vol, h, kid, eta2, indptr, indices, rows, per, out):
     d = pos.shape[1]
+    three = d == 3
     kc = kernel_constants(kid, h, d)
     k = vals.shape[1]
     for t in prange(rows.size):
         i = rows[t]
         for p in range(indptr[i], indptr[i + 1]):
             j = indices[p]
-            r2 = 0.0
-            for a in range(d):
-                dx = -_sep(pos, i, j, a, per)
-                r2 += dx * dx
-            f = vol[j] * f_c(kc, math.sqrt(r2))
-            for a in range(d):
-                dwa = f * (-_sep(pos, i, j, a, per))
-                for c in range(k):
-                    out[i, c, a] += vals[j, c] * dwa
+            # r_i - r_j per axis, written out: in a loop over range(d), d known only
+            # at run time, this kernel ran at half speed (40k particles, 2D)
+            x0 = -_sep(pos, i, j, 0, per)
+            x1 = -_sep(pos, i, j, 1, per)
+            x2 = -_sep(pos, i, j, 2, per) if three else 0.0
+            f = vol[j] * f_c(kc, math.sqrt(x0 * x0 + x1 * x1 + x2 * x2))
+            for c in range(k):
+                fv = vals[j, c] * f
+                out[i, c, 0] += fv * x0
+                out[i, c, 1] += fv * x1
+                if three:
+                    out[i, c, 2] += fv * x2
 
 
 def gradient(pos, values, volume, h, *, corrected=True, kernel="cubic", eta=None,
@@ -486,18 +568,21 @@ def gradient(pos, values, volume, h, *, corrected=True, kernel="cubic", eta=None
 @njit(parallel=True, cache=True, fastmath=True)
 def _divergence(pos, vals, vol, h, kid, eta2, indptr, indices, rows, per, out):
     d = pos.shape[1]
+    three = d == 3
     kc = kernel_constants(kid, h, d)
     for t in prange(rows.size):
         i = rows[t]
         acc = 0.0
         for p in range(indptr[i], indptr[i + 1]):
             j = indices[p]
-            r2 = 0.0
-            udotr = 0.0
-            for a in range(d):
-                rij = -_sep(pos, i, j, a, per)
-                r2 += rij * rij
-                udotr += (vals[i, a] - vals[j, a]) * rij
+            x0 = -_sep(pos, i, j, 0, per)
+            x1 = -_sep(pos, i, j, 1, per)
+            r2 = x0 * x0 + x1 * x1
+            udotr = (vals[i, 0] - vals[j, 0]) * x0 + (vals[i, 1] - vals[j, 1]) * x1
+            if three:
+                x2 = -_sep(pos, i, j, 2, per)
+                r2 += x2 * x2
+                udotr += (vals[i, 2] - vals[j, 2]) * x2
             acc += vol[j] * f_c(kc, math.sqrt(r2)) * udotr
         out[i, 0] = -acc
 
@@ -530,18 +615,21 @@ def divergence(pos, velocity, volume, h, *, kernel="cubic", neighbours=None,
 @njit(parallel=True, cache=True, fastmath=True)
 def _pressure_gradient(pos, vals, vol, h, kid, eta2, indptr, indices, rows, per, out):
     d = pos.shape[1]
+    three = d == 3
     kc = kernel_constants(kid, h, d)
     for t in prange(rows.size):
         i = rows[t]
         for p in range(indptr[i], indptr[i + 1]):
             j = indices[p]
-            r2 = 0.0
-            for a in range(d):
-                rij = -_sep(pos, i, j, a, per)
-                r2 += rij * rij
-            f = vol[j] * f_c(kc, math.sqrt(r2)) * (vals[i, 0] + vals[j, 0])
-            for a in range(d):
-                out[i, a] += f * (-_sep(pos, i, j, a, per))
+            x0 = -_sep(pos, i, j, 0, per)
+            x1 = -_sep(pos, i, j, 1, per)
+            x2 = -_sep(pos, i, j, 2, per) if three else 0.0
+            f = (vol[j] * f_c(kc, math.sqrt(x0 * x0 + x1 * x1 + x2 * x2))
+                 * (vals[i, 0] + vals[j, 0]))
+            out[i, 0] += f * x0
+            out[i, 1] += f * x1
+            if three:
+                out[i, 2] += f * x2
 
 
 def pressure_gradient(pos, pressure, volume, h, *, kernel="cubic", neighbours=None,

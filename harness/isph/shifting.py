@@ -37,7 +37,8 @@ def shift_vectors(pos, velocity, fluid, volume, h, dt, a_coeff, max_shift, *, ke
                                 neighbours=neighbours, targets=fluid)
     speed = np.linalg.norm(velocity, axis=1)
     dr = np.zeros_like(pos)
-    dr[fluid] = -(a_coeff * h * dt) * speed[fluid, None] * grad_c[fluid]
+    # where=, not dr[fluid] = ...: see Solver._add_fluid (grad_c is NaN off the fluid)
+    np.multiply(-(a_coeff * h * dt) * speed[:, None], grad_c, out=dr, where=fluid[:, None])
     length = np.linalg.norm(dr, axis=1)
     too_far = length > max_shift
     if too_far.any():
@@ -77,7 +78,7 @@ def carry_velocity(pos, velocity_ext, dr, fluid, volume, h, *, kernel, neighbour
     grad_u = operators.gradient(pos, velocity_ext, volume, h, corrected=True, kernel=kernel,
                                 neighbours=neighbours, targets=fluid)
     out = velocity_ext.copy()
-    out[fluid] += np.einsum("ncd,nd->nc", grad_u[fluid], dr[fluid])
+    np.add(out, np.einsum("ncd,nd->nc", grad_u, dr), out=out, where=fluid[:, None])
     if order == 2:
         # every neighbour of these is fluid with only fluid neighbours, so the
         # gradients the Hessian differences are all wall-free

@@ -31,6 +31,7 @@ steps; :meth:`Solver.resume` continues from the last one.
 from __future__ import annotations
 
 import functools
+import math
 import time
 from collections import defaultdict
 from pathlib import Path
@@ -131,6 +132,10 @@ class Solver:
         for key in SERIES:
             state.series.setdefault(key, [])
         self.fluid = state.fluid
+        # (N, 1) masks for NumPy's where=: a masked update as a boolean fancy index
+        # (u[fluid] += ...) gathers and scatters copies, about 10x the time at 40k
+        self._fluid_col = self.fluid[:, None]
+        self._wall_col = ~self._fluid_col
         self._mirror = None
         if config.wall_ghost == "mirror" and state.is_wall.any():
             if hasattr(wall_geometry, "reflect"):   # one wall, not a sequence of them
@@ -188,6 +193,10 @@ class Solver:
                              self._per(nb), out)
         return out
 
+    def _add_fluid(self, target, increment):
+        """target[fluid] += increment[fluid], in place (rows of walls untouched)."""
+        np.add(target, increment, out=target, where=self._fluid_col)
+
     def _per(self, nb):
         return operators._per(nb, self.state.pos)
 
@@ -226,9 +235,9 @@ class Solver:
         tm["viscous"] += time.perf_counter() - t0
 
         u_star = st.velocity.copy()
-        u_star[fluid] += dt * (cfg.nu * lap_u[fluid] + self.gvec)
+        self._add_fluid(u_star, dt * (cfg.nu * lap_u + self.gvec))
         r_star = st.pos.copy()
-        r_star[fluid] += dt * u_star[fluid]
+        self._add_fluid(r_star, dt * u_star)
         self._wrap(r_star)
         if not np.isfinite(r_star).all():
             raise SolverDiverged("NaN in the predicted velocity", st.step, st.t)
@@ -287,9 +296,9 @@ class Solver:
                                                  kernel=kernel, neighbours=nb_s,
                                                  targets=fluid)
         u_new = u_star.copy()
-        u_new[fluid] -= dt / cfg.rho * grad_p[fluid]
+        self._add_fluid(u_new, -dt / cfg.rho * grad_p)
         r_new = st.pos.copy()
-        r_new[fluid] += 0.5 * dt * (st.velocity[fluid] + u_new[fluid])
+        self._add_fluid(r_new, 0.5 * dt * (st.velocity + u_new))
         self._wrap(r_new)
         tm["correction"] += time.perf_counter() - t0
 
@@ -302,12 +311,12 @@ class Solver:
             # a shift at the clip is not the Fickian one: a large fraction means the
             # clip, not A, sets how far particles move (see SolverConfig.shift_clip)
             self._clipped = float(np.count_nonzero(
-                np.linalg.norm(dr[fluid], axis=1) >= clip * (1 - 1e-9))) / max(fluid.sum(), 1)
+                (np.linalg.norm(dr, axis=1) >= clip * (1 - 1e-9)) & fluid)) / max(fluid.sum(), 1)
             u_ext_n = self._ghost(r_new, u_new, nb_n)
             u_new = shifting.carry_velocity(r_new, u_ext_n, dr, fluid, self.volume, h,
                                             kernel=kernel, neighbours=nb_n,
                                             order=cfg.shift_carry)
-            u_new[~fluid] = st.velocity[~fluid]
+            np.copyto(u_new, st.velocity, where=self._wall_col)
             r_new = self._wrap(r_new + dr)
             tm["shifting"] += time.perf_counter() - t0
 
@@ -376,10 +385,12 @@ class Solver:
 
     def _check(self):
         st, fluid = self.state, self.fluid
-        vel = st.velocity[fluid]
-        if not (np.isfinite(vel).all() and np.isfinite(st.pos).all()):
+        # the largest fluid |u|^2 is NaN or inf if any fluid velocity is
+        speed2 = float(np.max(np.einsum("nd,nd->n", st.velocity, st.velocity),
+                              where=fluid, initial=0.0))
+        if not (np.isfinite(speed2) and np.isfinite(st.pos).all()):
             raise SolverDiverged("NaN in the velocity or positions", st.step, st.t)
-        vmax = float(np.sqrt((vel**2).sum(1).max())) if len(vel) else 0.0
+        vmax = math.sqrt(speed2)
         if vmax > 10.0 * self.cfg.u_ref:
             raise SolverDiverged(f"|u| = {vmax:.3g} > 10 u_ref", st.step, st.t)
         if self.domain is not None:
