@@ -682,5 +682,51 @@ def test_the_forward_backward_v_cycle_is_pyamgs_own_cycle_and_symmetric(cavity_p
     assert np.abs(x_fb - x_sym).max() <= 1e-6 * np.abs(x_sym).max()
     with pytest.raises(ValueError, match="unknown PPE cycle 'W'"):
         ppe.PressureSolver(cycle="W")
+    with pytest.raises(ValueError, match="does not match the hierarchy"):
+        VCycle(ml, fine=a[:-1, :-1])
     with pytest.raises(ValueError, match="ppe_cycle must be one of"):
         SolverConfig(model="VISC-01", dx=0.1, nu=1.0, ppe_cycle="W")
+
+
+def test_a_hierarchy_of_an_older_matrix_with_the_current_matrix_on_the_finest_level(
+        cavity_ppe):
+    """Between rebuilds the V-cycle smooths the finest level with the matrix being
+    solved and keeps the older hierarchy's transfer operators and coarse levels
+    (harness.isph.multigrid).  Its operator is then still symmetric positive definite
+    (B = M^-T D M^-1 + X C X^T, the module doc), so CG may use it, and it
+    preconditions the new matrix better than the old hierarchy as it stands.
+
+    The older matrix here is the cavity PPE matrix with its off-diagonal entries
+    perturbed by a symmetric +-50 %: a stand-in for the particles having moved."""
+    import pyamg
+    import scipy.sparse as sp
+    from scipy.sparse.linalg import cg, eigsh
+
+    from harness.isph.multigrid import VCycle
+
+    a, rhs = cavity_ppe
+    rng = np.random.default_rng(11)
+    upper = sp.triu(a, k=1).tocsr()
+    upper.data *= 1.0 + 0.5 * rng.uniform(-1.0, 1.0, upper.nnz)
+    off_old, off_new = upper + upper.T, a - sp.diags(a.diagonal())
+    # each row keeps its surplus (row sum, > 0 where walls couple): diagonally dominant
+    surplus = np.asarray(a.sum(axis=1)).ravel()
+    old = (off_old + sp.diags(surplus - np.asarray(off_old.sum(axis=1)).ravel())).tocsr()
+    assert abs(old - old.T).max() == 0.0 and abs(old - a).max() > 0.01 * abs(off_new).max()
+    ml = pyamg.ruge_stuben_solver(old)
+    fresh, stale = VCycle(ml, fine=a), VCycle(ml)
+    u, v = rng.standard_normal((2, len(rhs)))
+    assert abs(u @ (fresh @ v) - v @ (fresh @ u)) <= 1e-12 * abs(u @ (fresh @ v))
+    # positive definite: the Rayleigh quotients of random vectors, and the lowest
+    # eigenvalue found by Lanczos
+    assert min(w @ (fresh @ w) for w in rng.standard_normal((20, len(rhs)))) > 0.0
+    lowest = eigsh(fresh, k=1, which="SA", return_eigenvectors=False, tol=1e-6)[0]
+    assert lowest > 0.0
+    iterations = {}
+    for name, m in (("fresh", fresh), ("stale", stale)):
+        count = [0]
+        x, info = cg(a, rhs, rtol=1e-8, M=m,
+                     callback=lambda _, count=count: count.__setitem__(0, count[0] + 1))
+        assert info == 0 and np.linalg.norm(rhs - a @ x) <= 1e-8 * np.linalg.norm(rhs)
+        iterations[name] = count[0]
+    assert iterations["fresh"] < iterations["stale"], iterations

@@ -17,6 +17,23 @@ reasons not to use ``MultilevelSolver.aspreconditioner``:
   semi-definite on the coarsest level; so CG may use it (tests).  pyamg's default
   symmetric sweep on both sides does twice the smoothing work for about 10 % fewer
   CG iterations on the campaign's systems (V-cycle 20 against 13 ms).
+* The finest level smooths and forms its residual with the matrix being solved
+  (``fine``), not with the one the hierarchy was built from.  The hierarchy is
+  rebuilt every few steps (:class:`.ppe.PressureSolver`); in between, the
+  particles have moved and the PPE matrix with them.  Only the transfer
+  operators and the coarse levels need be old: in the developed dx = 0.005
+  cylinder flow this takes 15.5 instead of 20.4 CG iterations per step (two
+  solves, 40 steps from the same state) and 15-27 % less PPE time.
+
+Why CG may still use the cycle (symmetric positive definite for any symmetric
+positive definite A): with M = D + L the forward Gauss-Seidel matrix and
+C = P A_c^+ P^T the coarse-grid correction (A_c symmetric positive
+semi-definite, whether or not it equals P^T A P), one V-cycle applies
+
+    B = M^-T (M + M^T - A) M^-1 + X C X^T,   X = I - M^-T A,
+
+and M + M^T - A = D, the positive diagonal, so the first term is positive
+definite and the second positive semi-definite (tests).
 """
 from __future__ import annotations
 
@@ -27,13 +44,17 @@ from scipy.sparse.linalg import LinearOperator
 
 class VCycle(LinearOperator):
     """One V-cycle of ``ml`` (a pyamg ``MultilevelSolver``) from a zero guess, as a
-    preconditioner for scipy's Krylov solvers."""
+    preconditioner for scipy's Krylov solvers; ``fine``: the matrix on the finest
+    level (default: the one ``ml`` was built from; see the module doc)."""
 
-    def __init__(self, ml):
+    def __init__(self, ml, fine=None):
         self.levels = ml.levels
         self.coarse_solver = ml.coarse_solver
-        a = ml.levels[0].A
-        super().__init__(dtype=a.dtype, shape=a.shape)
+        self.fine = ml.levels[0].A if fine is None else fine
+        if self.fine.shape != ml.levels[0].A.shape:
+            raise ValueError(f"fine-level matrix {self.fine.shape} does not match the "
+                             f"hierarchy's {ml.levels[0].A.shape}")
+        super().__init__(dtype=self.fine.dtype, shape=self.fine.shape)
 
     def _matvec(self, b):
         return self._cycle(0, np.ravel(b)).reshape(np.shape(b))
@@ -45,9 +66,10 @@ class VCycle(LinearOperator):
         level = self.levels[lvl]
         if lvl == len(self.levels) - 1:
             return np.asarray(self.coarse_solver(level.A, b)).ravel()
+        a = self.fine if lvl == 0 else level.A
         x = np.zeros_like(b)
-        gauss_seidel(level.A, x, b, iterations=1, sweep="forward")
-        coarse = self._cycle(lvl + 1, level.R @ (b - level.A @ x))
+        gauss_seidel(a, x, b, iterations=1, sweep="forward")
+        coarse = self._cycle(lvl + 1, level.R @ (b - a @ x))
         x += level.P @ coarse
-        gauss_seidel(level.A, x, b, iterations=1, sweep="backward")
+        gauss_seidel(a, x, b, iterations=1, sweep="backward")
         return x

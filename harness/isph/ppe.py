@@ -148,7 +148,9 @@ AMG_METHODS = ("ruge_stuben", "smoothed_aggregation")
 
 #: how a hierarchy is applied as the CG preconditioner: "forward_backward", one
 #: forward Gauss-Seidel sweep before the coarse-grid correction and one backward
-#: after (:class:`.multigrid.VCycle`); "pyamg_symmetric", pyamg's own
+#: after (:class:`.multigrid.VCycle`; since 2026-12-17 its finest level smooths with
+#: the matrix being solved, not the one the hierarchy was built from, between
+#: rebuilds); "pyamg_symmetric", pyamg's own
 #: ``aspreconditioner`` with a symmetric sweep on each side, the cycle of every
 #: record before 2026-12-15.  Measured on 24 systems captured from the dx = 0.005
 #: cylinder campaign (see the README's Speed section).
@@ -163,12 +165,12 @@ def _amg_hierarchy(a, method):
     return pyamg.smoothed_aggregation_solver(a, symmetry="symmetric")
 
 
-def _preconditioner(ml, cycle):
+def _preconditioner(ml, cycle, a):
     if cycle == "pyamg_symmetric":
         return ml.aspreconditioner(cycle="V")
     from .multigrid import VCycle
 
-    return VCycle(ml)
+    return VCycle(ml, fine=a)
 
 
 class PressureSolver:
@@ -217,7 +219,7 @@ class PressureSolver:
                     or (step % self.rebuild_every == 0 and not same_matrix)):
                 self._ml = _amg_hierarchy(a, self.amg)
                 self._size = a.shape[0]
-            precond = _preconditioner(self._ml, self.cycle)
+            precond = _preconditioner(self._ml, self.cycle, a)
         iters = [0]
 
         def count(_):

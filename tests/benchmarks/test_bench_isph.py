@@ -7,10 +7,12 @@ The goal of the ISPH issue: <= 60 ms per step at 40k on this 2-core machine.
 ``test_isph_step_developed`` times the step the dx = 0.005 cylinder campaign takes
 (its case's configuration: A = 20, the CFL step, one wall-pressure sweep, so two PPE
 solves) after 100 untimed steps from rest, once per PPE cycle from the same state
-(read the two cycles' ratio).  By then a step needs about 19 CG
-iterations (both solves); the campaign at t = 4.9 needs about 25 (40 PPE systems
-captured there), so this still understates the campaign's step, by less than the
-lattice-start benchmark does.  Run both in one session and read their ratio.
+(read the two cycles' ratio).  By then a step needs about 19 CG iterations (both
+solves) with pyamg's symmetric cycle and about 15.5 with ours (20 before its finest
+level smoothed with the current matrix, 2026-12-17); the campaign at t = 4.9 needed
+about 25 with the symmetric cycle (40 PPE systems captured there), so this still
+understates the campaign's step, by less than the lattice-start benchmark does.  Run
+both in one session and read their ratio.
 """
 import copy
 import dataclasses
