@@ -317,3 +317,27 @@ def test_flow_curves_show_every_case_at_its_own_finest_resolution(tmp_path):
     (block,) = _curves(df, "taylor_green", tmp_path)
     assert "each model at its finest finished resolution (n = 100, 150)" in block["caption"]
     assert (tmp_path / "fig_decay.png").is_file()
+
+
+def test_the_cylinder_maps_fill_only_the_grid_points_next_to_the_fluid():
+    """The speed maps of the cylinder cavity: samples inside the body are NaN, and
+    contourf would leave every grid cell with a NaN corner blank.  Only the NaN points
+    with a valid 4-neighbour take the mean of those neighbours; valid points and the
+    body's deeper points are left as they are."""
+    from harness.report.cavity import _reach_the_body
+
+    g = np.linspace(0.0, 1.0, 21)
+    x, y = np.meshgrid(g, g, indexing="xy")
+    s = x + 2.0 * y
+    inside = np.hypot(x - 0.5, y - 0.5) <= 0.25
+    s_nan = np.where(inside, np.nan, s)
+    out = _reach_the_body(s_nan)
+    assert np.array_equal(out[~inside], s[~inside])
+    rim = inside & ~np.isnan(out)
+    assert rim.any() and np.isnan(out[inside & ~rim]).any()
+    for i, j in zip(*np.nonzero(rim)):
+        nbrs = [s_nan[a, b] for a, b in ((i - 1, j), (i + 1, j), (i, j - 1), (i, j + 1))
+                if 0 <= a < 21 and 0 <= b < 21 and np.isfinite(s_nan[a, b])]
+        assert nbrs and out[i, j] == pytest.approx(np.mean(nbrs), rel=1e-12)
+    # a grid without NaN comes back unchanged
+    assert np.array_equal(_reach_the_body(s), s)

@@ -228,6 +228,27 @@ def _finest_rows(g):
     return finest, ns, suffix
 
 
+def _reach_the_body(s):
+    """A speed grid whose NaN points next to a valid one (4-neighbours) hold the mean
+    of those neighbours: for drawing only.  contourf leaves every grid cell with a
+    NaN corner blank, so the samples inside the cylinder (NaN, not fluid) would
+    leave a blank, polygonal ring between the colours and the body; the grey disc
+    drawn over it covers the filled points themselves."""
+    s = np.array(s, dtype=float)
+    bad = ~np.isfinite(s)
+    if not bad.any():
+        return s
+    padded = np.pad(s, 1, constant_values=np.nan)
+    shifted = np.stack([padded[:-2, 1:-1], padded[2:, 1:-1],
+                        padded[1:-1, :-2], padded[1:-1, 2:]])
+    valid = np.isfinite(shifted)
+    count = valid.sum(axis=0)
+    mean = np.where(valid, shifted, 0.0).sum(axis=0) / np.maximum(count, 1)
+    fill = bad & (count > 0)
+    s[fill] = mean[fill]
+    return s
+
+
 def _fig_maps(g, refs, cylinder, out_dir, tag):
     finest, _, _ = _finest_rows(g)
     finest = finest[finest["speed_grid"].map(lambda v: isinstance(v, list))] \
@@ -249,6 +270,8 @@ def _fig_maps(g, refs, cylinder, out_dir, tag):
                              squeeze=False, layout="constrained")
     levels = np.linspace(0, 1, 21)
     for ax, (title, x, y, s) in zip(axes[0], panels):
+        if cylinder:
+            s = _reach_the_body(s)
         cs = ax.contourf(x, y, np.clip(np.ma.masked_invalid(s), 0, 1), levels=levels,
                          cmap="jet")
         _body(ax, cylinder)
@@ -258,7 +281,12 @@ def _fig_maps(g, refs, cylinder, out_dir, tag):
     return [figure_block(fig, out_dir, f"fig_maps_{tag}", f"Velocity amplitude (Figure {fig_no})",
                          "|u| of the finest OpenFOAM reference and of every model "
                          + where_finest(ns) + ", same colour scale (SPH: Shepard "
-                         "interpolation on a 51 x 51 grid).")]
+                         "interpolation on a 51 x 51 grid"
+                         + ("; in every panel the grid points just inside the "
+                            "cylinder take the mean of their fluid neighbours, so "
+                            "that the colours reach the body, which is drawn over "
+                            "them" if cylinder else "")
+                         + ").")]
 
 
 def _zoom_window(coord, values, kind):
