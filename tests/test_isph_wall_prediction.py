@@ -11,20 +11,19 @@ hydrostatic, and the tank at rest starts to move, in proportion to dt.
 import numpy as np
 import pytest
 
-from harness import particles
 from harness.cases.base import CaseError
-from harness.cases.hydrostatic import HydrostaticCase
+from harness.cases.hydrostatic import HydrostaticCase, hydrostatic_pressure, tank_layout
 from harness.cases.isph_common import initial_state
 from harness.isph import Solver, SolverConfig
 
 
 def tank_at_rest(n, prediction, model="VISC-03"):
     """The hydrostatic suite's tank (g = 1, 4 wall layers) at rest with p = rho g depth."""
-    pos, inside = particles.lattice(n, 2, pad=4)
+    pos, wall = tank_layout(n)
     cfg = SolverConfig(model=model, dx=1 / n, nu=0.01, gravity=(0.0, -1.0),
                        wall_prediction=prediction)
-    state = initial_state(pos, np.zeros_like(pos), ~inside)
-    state.pressure[:] = 1.0 - pos[:, 1]
+    state = initial_state(pos, np.zeros_like(pos), wall)
+    state.pressure[:] = hydrostatic_pressure(pos)
     return Solver(cfg, state, domain=(np.zeros(2), np.ones(2)))
 
 
@@ -69,13 +68,13 @@ def test_without_a_body_force_the_two_predictions_are_the_same_scheme():
     """The field is id-neutral because, with g = 0, both put the walls at u_w:
     the same step, bit for bit (a lid-driven box, the cavity's kind of walls)."""
     n = 12
-    pos, inside = particles.lattice(n, 2, pad=4)
+    pos, wall = tank_layout(n)
     vel = np.zeros_like(pos)
-    vel[~inside & (pos[:, 1] > 1), 0] = 1.0
+    vel[wall & (pos[:, 1] > 1), 0] = 1.0
     out = []
     for prediction in ("fixed", "body_force"):
         cfg = SolverConfig(model="VISC-04", dx=1 / n, nu=0.01, wall_prediction=prediction)
-        s = Solver(cfg, initial_state(pos, vel.copy(), ~inside),
+        s = Solver(cfg, initial_state(pos, vel.copy(), wall),
                    domain=(np.zeros(2), np.ones(2)))
         for _ in range(3):
             s.step()

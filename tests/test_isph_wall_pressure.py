@@ -3,9 +3,8 @@
 import numpy as np
 import pytest
 
-from harness import particles
 from harness.cases.base import CaseError
-from harness.cases.hydrostatic import HydrostaticCase
+from harness.cases.hydrostatic import HydrostaticCase, tank_layout
 from harness.cases.isph_common import initial_state
 from harness.cases.taylor_green import TaylorGreenCase
 from harness.isph import Solver, SolverConfig, ppe
@@ -13,14 +12,9 @@ from harness.kernels import kernel_constants, kernel_id, support_radius
 from harness.neighbours import find_neighbours
 
 
-def tank(n):
-    pos, inside = particles.lattice(n, 2, pad=4)
-    return pos, ~inside
-
-
 def one_step_pressure_error(n, sweeps):
     """max |p - rho g depth| / (rho g H) after one step from p = 0 at rest (g = 1)."""
-    pos, wall = tank(n)
+    pos, wall = tank_layout(n)
     cfg = SolverConfig(model="VISC-03", dx=1 / n, nu=0.01, gravity=(0.0, -1.0),
                        wall_pressure_sweeps=sweeps)
     s = Solver(cfg, initial_state(pos, np.zeros_like(pos), wall),
@@ -68,7 +62,7 @@ def test_ppe_rows_annihilate_a_constant_with_the_walls():
     constant, row by row, so A (P_f + c) = -b + wall_term(P + c): wall data
     shifted by c give the fluid solution shifted by c."""
     n = 16
-    pos, wall = tank(n)
+    pos, wall = tank_layout(n)
     h = 1.3 / n
     nb = find_neighbours(pos, support_radius("cubic", h))
     vol = np.full(len(pos), 1.0 / n**2)
@@ -101,7 +95,7 @@ def test_sweeps_keep_the_amg_hierarchy_count_every_solve_and_resume_exactly(tmp_
     uninterrupted one."""
     n = 48
     assert n * n > ppe.AMG_MIN
-    pos, wall = tank(n)
+    pos, wall = tank_layout(n)
     builds = []
     real = ppe._amg_hierarchy
     monkeypatch.setattr(ppe, "_amg_hierarchy", lambda a, m: builds.append(1) or real(a, m))

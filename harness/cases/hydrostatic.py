@@ -24,6 +24,17 @@ from .isph_common import ISPHCase, config_for, initial_state, run_solver, solver
 LAYERS = 4
 
 
+def tank_layout(n):
+    """(pos, is_wall): the unit box, n x n fluid particles inside LAYERS wall layers."""
+    pos, inside = particles.lattice(n, 2, pad=LAYERS)
+    return pos, ~inside
+
+
+def hydrostatic_pressure(pos, g=1.0, rho=1.0):
+    """rho g (1 - y): the pressure at rest, zero at the lid."""
+    return rho * g * (1.0 - pos[:, 1])
+
+
 @dataclass(frozen=True)
 class HydrostaticCase(ISPHCase):
     kind: ClassVar[str] = "hydrostatic"
@@ -41,12 +52,11 @@ class HydrostaticCase(ISPHCase):
 
     def run(self) -> dict:
         g = 1.0
-        pos, inside = particles.lattice(self.n, 2, pad=LAYERS)
-        wall = ~inside
+        pos, wall = tank_layout(self.n)
         cfg = config_for(self, nu=self.nu, u_ref=math.sqrt(g), gravity=(0.0, -g))
         state = initial_state(pos, np.zeros_like(pos), wall)
         if self.start == "rest":
-            state.pressure[:] = g * (1.0 - pos[:, 1])
+            state.pressure[:] = hydrostatic_pressure(pos, g, cfg.rho)
         solver, wall_s = run_solver(self, cfg, state,
                                     domain=(np.zeros(2), np.ones(2)), series_every=5,
                                     wall_geometry=(BoxWalls(lo=(0.0, 0.0), hi=(1.0, 1.0)),))
