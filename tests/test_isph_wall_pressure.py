@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from harness.cases.base import CaseError
-from harness.cases.hydrostatic import HydrostaticCase, tank_layout
+from harness.cases.hydrostatic import HydrostaticCase, hydrostatic_pressure, tank_layout
 from harness.cases.isph_common import initial_state
 from harness.cases.taylor_green import TaylorGreenCase
 from harness.isph import Solver, SolverConfig, ppe
@@ -12,11 +12,11 @@ from harness.kernels import kernel_constants, kernel_id, support_radius
 from harness.neighbours import find_neighbours
 
 
-def one_step_pressure_error(n, sweeps):
+def one_step_pressure_error(n, sweeps, wall_pressure="adami"):
     """max |p - rho g depth| / (rho g H) after one step from p = 0 at rest (g = 1)."""
     pos, wall = tank_layout(n)
     cfg = SolverConfig(model="VISC-03", dx=1 / n, nu=0.01, gravity=(0.0, -1.0),
-                       wall_pressure_sweeps=sweeps)
+                       wall_pressure_sweeps=sweeps, wall_pressure=wall_pressure)
     s = Solver(cfg, initial_state(pos, np.zeros_like(pos), wall),
                domain=(np.zeros(2), np.ones(2)))
     s.step()
@@ -130,3 +130,71 @@ def test_sweeps_need_the_level_blind_gradient():
     with pytest.raises(ValueError, match="needs pressure_gradient = 'corrected'"):
         SolverConfig(model="VISC-01", dx=0.1, nu=0.01, wall_pressure_sweeps=1,
                      pressure_gradient="symmetric")
+
+
+def test_walls_solved_with_the_ppe_find_the_hydrostatic_pressure_at_once():
+    """wall_pressure = "ppe": the walls next to the fluid are unknowns of the PPE
+    (harness.isph.ppe.wall_rows), so there is no lagged extrapolation to converge.
+    One step from p = 0 (n = 20, CFL step) leaves 0.31 % of rho g H (what is left is
+    the first step's density term), against 44 % with the lagged walls; and the
+    hydrostatic suite's failing case, the impulsive start at n = 40 to t = 1, ends
+    2.6e-5 off, the same as the start from rest, against 2.1 % lagged.  Bounds:
+    3x the one-step value, 0.3 (two thirds of the lagged one) and 1e-3 (the
+    hydrostatic gate is 2e-2; measured 2.6e-5)."""
+    solved, _ = one_step_pressure_error(20, 0, "ppe")
+    lagged, _ = one_step_pressure_error(20, 0)
+    assert solved < 0.01 and lagged > 0.3
+    impulsive = HydrostaticCase(model="VISC-03", n=40, start="impulsive",
+                                wall_pressure="ppe").run()
+    assert impulsive["pressure_error_max"] < 1e-3
+    assert impulsive["spurious_velocity"] < 1e-3
+
+
+def test_the_ppe_with_solved_walls_is_symmetric_singular_and_exact_for_hydrostatics():
+    """The joint matrix (fluid rows: Eq. 14; solved walls: Eq. 27 weighted with the
+    PPE's pair weights) is symmetric, annihilates a constant (no Dirichlet value
+    anywhere: the solver treats it as singular, like a periodic box), and the
+    hydrostatic pressure satisfies every row: Eq. 14 is exact for a linear field on
+    the lattice (the walls continue it), and Eq. 27's condition is exact for
+    P = rho g depth whatever its weights.  A wrong sign of the wall rows' gravity
+    term would leave residuals of order rho g dx on them."""
+    n = 16
+    pos, wall = tank_layout(n)
+    h = 1.3 / n
+    nb = find_neighbours(pos, support_radius("cubic", h) + 0.2 / n)
+    vol = np.full(len(pos), 1.0 / n**2)
+    kc = kernel_constants(kernel_id("cubic"), h, 2)
+    eta2 = (0.01 * h) ** 2
+    g = np.array([0.0, -1.0])
+    solved, wall_rhs = ppe.wall_rows(pos, vol, wall, 1.0, g, kc, eta2, nb, np.zeros(2))
+    # every wall particle within the kernel support of the fluid, and no other
+    near = np.zeros(len(pos), dtype=bool)
+    fluid_pos = pos[~wall]
+    for i in np.flatnonzero(wall):
+        near[i] = (np.linalg.norm(fluid_pos - pos[i], axis=1) < 2 * h).any()
+    assert np.array_equal(solved, near) and 0 < solved.sum() < wall.sum()
+    a, coupling, rows = ppe.assemble(pos, vol, wall, kc, eta2, nb, np.zeros(2), solved)
+    assert coupling.nnz == 0   # every wall the fluid sees is an unknown
+    assert abs(a - a.T).max() == 0.0
+    assert np.abs(a @ np.ones(a.shape[0])).max() < 1e-10 * a.diagonal().max()
+    p = hydrostatic_pressure(pos)
+    rhs = np.zeros(rows.size)
+    wall_row = wall[rows]
+    rhs[wall_row] = wall_rhs[rows[wall_row]]
+    residual = a @ p[rows] - rhs
+    assert np.abs(rhs).max() > 1.0       # the gravity terms are not trivially zero
+    assert np.abs(residual).max() < 1e-9 * np.abs(rhs).max()
+
+
+def test_solved_walls_take_no_sweeps_and_taylor_green_no_walls():
+    with pytest.raises(ValueError, match="wall_pressure must be one of adami, ppe"):
+        SolverConfig(model="VISC-01", dx=0.1, nu=0.01, wall_pressure="dirichlet")
+    with pytest.raises(ValueError, match="with wall_pressure = 'ppe' the walls are solved"):
+        SolverConfig(model="VISC-01", dx=0.1, nu=0.01, wall_pressure="ppe",
+                     wall_pressure_sweeps=1)
+    with pytest.raises(CaseError, match="wall_pressure = 'dirichlet'"):
+        HydrostaticCase(model="VISC-01", n=20, wall_pressure="dirichlet")
+    with pytest.raises(CaseError, match="wall_pressure_sweeps"):
+        HydrostaticCase(model="VISC-01", n=20, wall_pressure="ppe", wall_pressure_sweeps=1)
+    with pytest.raises(CaseError, match="no walls"):
+        TaylorGreenCase(model="VISC-01", n=20, wall_pressure="ppe")

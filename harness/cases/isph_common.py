@@ -9,7 +9,8 @@ import numba
 import numpy as np
 
 from ..isph import FlowState, Solver, SolverConfig
-from ..isph.config import ALPHA_SCALINGS, DIVERGENCES, WALL_GHOSTS, WALL_PREDICTIONS
+from ..isph.config import (ALPHA_SCALINGS, DIVERGENCES, WALL_GHOSTS, WALL_PREDICTIONS,
+                           WALL_PRESSURES)
 from ..isph.shifting import CARRY_ORDERS
 from .base import case_id, id_neutral, require
 
@@ -42,6 +43,9 @@ class ISPHCase:
     # before 2026-12-17).  The two agree without a body force; the kinds with one keep
     # no record from before the field (they are stale, rerun and not read)
     wall_prediction: str = id_neutral("body_force", recorded_in=("hydrostatic", "poiseuille"))
+    # the wall pressures: "adami" (extrapolated from the last solve) or "ppe" (the walls
+    # next to the fluid solved with it, 2026-12-17)
+    wall_pressure: str = id_neutral("adami")
 
     def __post_init__(self):
         validate_common(self)
@@ -76,6 +80,12 @@ def validate_common(case):
             "'plain' (Eq. 4) or 'corrected' (trace of the corrected gradient)")
     require(case.wall_prediction in WALL_PREDICTIONS, "wall_prediction", case.wall_prediction,
             "'body_force' (walls at u_w + dt g in div u*) or 'fixed' (at u_w)")
+    require(case.wall_pressure in WALL_PRESSURES, "wall_pressure", case.wall_pressure,
+            "'adami' (extrapolated from the last PPE solve) or 'ppe' (solved with it)")
+    require(case.wall_pressure == "adami" or case.wall_pressure_sweeps == 0,
+            "wall_pressure_sweeps", case.wall_pressure_sweeps,
+            "sweeps re-extrapolate Adami's wall pressures; with wall_pressure = 'ppe' "
+            "the walls are solved for (use 0)")
 
 
 def config_for(case, *, nu, u_ref, gravity=(0.0, 0.0), period=()):
@@ -86,7 +96,8 @@ def config_for(case, *, nu, u_ref, gravity=(0.0, 0.0), period=()):
                         shift_carry=case.shift_carry, wall_ghost=case.wall_ghost,
                         divergence=case.divergence,
                         wall_pressure_sweeps=case.wall_pressure_sweeps,
-                        wall_prediction=case.wall_prediction)
+                        wall_prediction=case.wall_prediction,
+                        wall_pressure=case.wall_pressure)
 
 
 def run_solver(case, cfg, state, *, domain=None, t_end=None, stops=(), on_stop=None,

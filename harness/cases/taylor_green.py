@@ -72,6 +72,8 @@ class TaylorGreenCase(ISPHCase):
         require(self.wall_prediction == "body_force", "wall_prediction",
                 self.wall_prediction,
                 "has no effect in the periodic Taylor-Green box (no walls)")
+        require(self.wall_pressure == "adami", "wall_pressure", self.wall_pressure,
+                "has no effect in the periodic Taylor-Green box (no walls)")
 
     def label(self) -> str:
         dis = f"-a{self.amplitude:g}" if self.amplitude else ""

@@ -15,6 +15,8 @@ WALL_GHOSTS = ("adami", "mirror")
 DIVERGENCES = ("plain", "corrected")
 #: the wall particles' velocity in div u* (SolverConfig.wall_prediction)
 WALL_PREDICTIONS = ("body_force", "fixed")
+#: how wall particles get their pressure (SolverConfig.wall_pressure)
+WALL_PRESSURES = ("adami", "ppe")
 
 
 @dataclass(frozen=True)
@@ -60,6 +62,14 @@ class SolverConfig:
     The tangential wall value enters div u* only through the lattice's asymmetry:
     it moved Poiseuille's velocities by at most 1e-6 over 300 steps (n = 20, a
     reviewing helper).  Without a body force the two are the same.
+    ``wall_pressure``: "adami" (the default), the wall pressures extrapolated
+    from the fluid's by Adami's Eq. 27 (:mod:`.walls`) from the last solve, or
+    "ppe", the walls next to the fluid solved with it, each with Eq. 27 as a
+    condition weighted by the PPE's pair weights, so that the matrix stays
+    symmetric (:func:`.ppe.wall_rows`, added 2026-12-17: from p = 0 the lagged
+    extrapolation needs about n / 1.5 steps to reach the hydrostatic pressure,
+    the solved walls one).  No particle then holds a Dirichlet value, so the
+    system is singular like a periodic one and the solution has zero mean.
     ``wall_pressure_sweeps``: extra PPE solves per step, each with the wall
     pressures extrapolated (Adami) from the solve before it; 0 (the default)
     leaves them one solve behind.  With
@@ -102,6 +112,7 @@ class SolverConfig:
     divergence: str = "plain"
     wall_pressure_sweeps: int = 0
     wall_prediction: str = "body_force"
+    wall_pressure: str = "adami"
     reorder_every: int = 100
     period: tuple = field(default_factory=tuple)
 
@@ -118,7 +129,8 @@ class SolverConfig:
                               ("ppe_cycle", PPE_CYCLES),
                               ("shift_carry", CARRY_ORDERS), ("wall_ghost", WALL_GHOSTS),
                               ("divergence", DIVERGENCES),
-                              ("wall_prediction", WALL_PREDICTIONS)):
+                              ("wall_prediction", WALL_PREDICTIONS),
+                              ("wall_pressure", WALL_PRESSURES)):
             value = getattr(self, name)
             if value not in allowed:
                 raise ValueError(f"{name} must be one of {', '.join(map(str, allowed))}, "
@@ -126,6 +138,9 @@ class SolverConfig:
         sweeps = self.wall_pressure_sweeps
         if not (isinstance(sweeps, int) and not isinstance(sweeps, bool) and sweeps >= 0):
             raise ValueError(f"wall_pressure_sweeps must be an integer >= 0, got {sweeps!r}")
+        if sweeps and self.wall_pressure == "ppe":
+            raise ValueError("wall_pressure_sweeps re-extrapolate Adami's wall pressures; "
+                             "with wall_pressure = 'ppe' the walls are solved for (use 0)")
         if sweeps and self.pressure_gradient != "corrected":
             # the sweeps pin the free pressure level, which Eq. 3 (P_i + P_j) would feel
             raise ValueError("wall_pressure_sweeps needs pressure_gradient = 'corrected'")

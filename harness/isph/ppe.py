@@ -35,13 +35,16 @@ from ..operators import _sep, pair_weight
 
 
 @njit(parallel=True, cache=True)
-def _count(is_wall, rows, indptr, indices, counts, wall_counts):
+def _count(is_wall, known, rows, indptr, indices, counts, wall_counts):
     for t in prange(rows.size):
         i = rows[t]
         c = 1
         cw = 0
         for p in range(indptr[i], indptr[i + 1]):
-            if is_wall[indices[p]]:
+            j = indices[p]
+            if is_wall[i] and is_wall[j]:
+                continue      # a wall row couples to the fluid only
+            if known[j]:
                 cw += 1
             else:
                 c += 1
@@ -50,7 +53,7 @@ def _count(is_wall, rows, indptr, indices, counts, wall_counts):
 
 
 @njit(parallel=True, cache=True)
-def _fill(pos, vol, is_wall, unknown, rows, kc, eta2, indptr, indices, per,
+def _fill(pos, vol, is_wall, known, unknown, rows, kc, eta2, indptr, indices, per,
           rowptr, data, cols, wall_rowptr, wall_data, wall_cols):
     d = pos.shape[1]
     for t in prange(rows.size):
@@ -60,13 +63,15 @@ def _fill(pos, vol, is_wall, unknown, rows, kc, eta2, indptr, indices, per,
         diag = 0.0
         for p in range(indptr[i], indptr[i + 1]):
             j = indices[p]
+            if is_wall[i] and is_wall[j]:
+                continue
             r2 = 0.0
             for a in range(d):
                 x = _sep(pos, i, j, a, per)
                 r2 += x * x
             c = 2.0 * pair_weight(kc, r2, vol[j], eta2)
             diag -= c
-            if is_wall[j]:
+            if known[j]:
                 wall_data[kw] = c
                 wall_cols[kw] = j
                 kw += 1
@@ -78,19 +83,73 @@ def _fill(pos, vol, is_wall, unknown, rows, kc, eta2, indptr, indices, per,
         cols[rowptr[t]] = t
 
 
-def assemble(pos, vol, is_wall, kc, eta2, nb, per):
-    """A (fluid x fluid, CSR), the fluid-wall coupling W (fluid x all particles,
-    CSR, wall columns only) and the fluid particles' indices.
+@njit(parallel=True, cache=True)
+def _wall_rows(pos, vol, is_wall, rho, gvec, kc, eta2, indptr, indices, per, weight, rhs):
+    """For every wall particle w: weight = sum_f C_wf over its fluid neighbours and
+    rhs = rho sum_f C_wf g . (r_w - r_f), with C_wf = -2 w_wf > 0 the PPE's pair
+    weight (zero for other particles)."""
+    d = pos.shape[1]
+    for i in prange(pos.shape[0]):
+        weight[i] = 0.0
+        rhs[i] = 0.0
+        if not is_wall[i]:
+            continue
+        for p in range(indptr[i], indptr[i + 1]):
+            j = indices[p]
+            if is_wall[j]:
+                continue
+            r2 = 0.0
+            gr = 0.0
+            for a in range(d):
+                x = _sep(pos, i, j, a, per)   # r_j - r_i = r_f - r_w
+                r2 += x * x
+                gr -= gvec[a] * x
+            c = -2.0 * pair_weight(kc, r2, vol[j], eta2)
+            weight[i] += c
+            rhs[i] += rho * c * gr
 
-    A P_f = -b - W P = -b + wall_term(W, P) reproduces  L_i(P) = b_i,  L the
-    VISC-01 sum, for the wall pressures held in P.
+
+def wall_rows(pos, vol, is_wall, rho, gvec, kc, eta2, nb, per):
+    """The walls the PPE solves for and the right-hand sides of their rows.
+
+    A wall particle w with fluid within its kernel support gets the row
+    sum_f C_wf (P_w - P_f) = rho sum_f C_wf g . (r_w - r_f): Adami's wall pressure
+    (Adami, Hu & Adams 2012, Eq. 27, fixed walls) as a condition instead of an
+    extrapolation, weighted with the PPE's own pair weights C_wf = -2 w_wf
+    instead of W_wf.  Any positive weights make it exact for a hydrostatic
+    pressure; these make the joint matrix symmetric, C_wf being the fluid row's
+    coefficient of P_w too (equal volumes).  Returns (solved, rhs): the bool mask
+    of those walls and the rhs per particle.
     """
-    rows = np.flatnonzero(~is_wall).astype(np.int64)
+    n = len(pos)
+    weight, rhs = np.empty(n), np.empty(n)
+    _wall_rows(pos, vol, is_wall, float(rho), np.ascontiguousarray(gvec, dtype=float), kc,
+               eta2, nb.indptr, nb.indices, per, weight, rhs)
+    return is_wall & (weight > 0.0), rhs
+
+
+def assemble(pos, vol, is_wall, kc, eta2, nb, per, solved=None):
+    """A (unknowns x unknowns, CSR), the coupling W to the known pressures
+    (unknowns x all particles, CSR, known columns only) and the unknowns' indices.
+
+    The unknowns are the fluid particles, then the walls in ``solved`` (a bool
+    mask, see :func:`wall_rows`; default none).  A fluid row is Eq. 14's
+    Laplacian; a solved wall's row couples to its fluid neighbours only.  With
+    the right-hand side -b + wall_term(W, P) (b the fluid rows' source of
+    :func:`source`, the solved walls' rows those of :func:`wall_rows`),
+    A P_u = rhs reproduces L_i(P) = b_i for the known wall pressures held in P.
+    """
+    fluid = np.flatnonzero(~is_wall).astype(np.int64)
+    if solved is None:
+        rows, known = fluid, is_wall
+    else:
+        rows = np.concatenate([fluid, np.flatnonzero(solved)]).astype(np.int64)
+        known = is_wall & ~solved
     unknown = np.full(len(pos), -1, dtype=np.int64)
     unknown[rows] = np.arange(rows.size)
     counts = np.empty(rows.size, dtype=np.int64)
     wall_counts = np.empty(rows.size, dtype=np.int64)
-    _count(is_wall, rows, nb.indptr, nb.indices, counts, wall_counts)
+    _count(is_wall, known, rows, nb.indptr, nb.indices, counts, wall_counts)
     rowptr = np.zeros(rows.size + 1, dtype=np.int64)
     np.cumsum(counts, out=rowptr[1:])
     wall_rowptr = np.zeros(rows.size + 1, dtype=np.int64)
@@ -99,7 +158,7 @@ def assemble(pos, vol, is_wall, kc, eta2, nb, per):
     cols = np.empty(rowptr[-1], dtype=np.int64)
     wall_data = np.empty(wall_rowptr[-1])
     wall_cols = np.empty(wall_rowptr[-1], dtype=np.int64)
-    _fill(pos, vol, is_wall, unknown, rows, kc, eta2, nb.indptr, nb.indices, per,
+    _fill(pos, vol, is_wall, known, unknown, rows, kc, eta2, nb.indptr, nb.indices, per,
           rowptr, data, cols, wall_rowptr, wall_data, wall_cols)
     a = sp.csr_matrix((data, cols, rowptr), shape=(rows.size, rows.size))
     coupling = sp.csr_matrix((wall_data, wall_cols, wall_rowptr), shape=(rows.size, len(pos)))

@@ -245,7 +245,9 @@ class Solver:
         nb_s = self._neighbours(r_star)
         t0 = time.perf_counter()
         pressure = st.pressure.copy()
-        self._wall_pressure(r_star, pressure, nb_s)
+        solve_walls = cfg.wall_pressure == "ppe" and st.is_wall.any()
+        if not solve_walls:
+            self._wall_pressure(r_star, pressure, nb_s)
         ratio = self._density(r_star, nb_s) / st.density_ref
         u_div = u_star
         if cfg.wall_prediction == "body_force" and self.gvec.any():
@@ -254,9 +256,18 @@ class Solver:
         div = operators.divergence(r_star, u_div, self.volume, h, kernel=kernel,
                                    neighbours=nb_s, targets=fluid,
                                    corrected=cfg.divergence == "corrected")
+        solved = None
+        if solve_walls:
+            solved, wall_rhs = ppe.wall_rows(r_star, self.volume, st.is_wall, cfg.rho,
+                                             self.gvec, self.kc, cfg.eta**2, nb_s,
+                                             self._per(nb_s))
         a, coupling, rows = ppe.assemble(r_star, self.volume, st.is_wall, self.kc,
-                                         cfg.eta**2, nb_s, self._per(nb_s))
+                                         cfg.eta**2, nb_s, self._per(nb_s), solved)
         b = ppe.source(cfg.rho, self.alpha, dt, ratio[rows], div[rows])
+        if solve_walls:
+            # the system is A P = -b (+ wall term): a solved wall's row holds -rhs
+            wall_row = ~fluid[rows]
+            b[wall_row] = -wall_rhs[rows[wall_row]]
         tm["ppe_assembly"] += time.perf_counter() - t0
 
         iterations, residual = 0, 0.0
@@ -269,8 +280,10 @@ class Solver:
                 tm["ppe_assembly"] += time.perf_counter() - t0
             wall_term = ppe.wall_term(coupling, pressure)
             t0 = time.perf_counter()
+            # closed (or periodic) with no Dirichlet value anywhere: with the walls
+            # solved for too, A 1 = 0, as in a periodic box
             p_f, ok = self.pressure_solver.solve(a, -b + wall_term, pressure[rows], st.step,
-                                                 singular=not st.is_wall.any(),
+                                                 singular=solve_walls or not st.is_wall.any(),
                                                  same_matrix=sweep > 0)
             tm["ppe_solve"] += time.perf_counter() - t0
             if not ok or not np.isfinite(p_f).all():
@@ -287,7 +300,8 @@ class Solver:
         st.ppe_iterations += iterations
 
         t0 = time.perf_counter()
-        self._wall_pressure(r_star, pressure, nb_s)
+        if not solve_walls:
+            self._wall_pressure(r_star, pressure, nb_s)
         if cfg.pressure_gradient == "corrected":
             grad_p = operators.gradient(r_star, pressure, self.volume, h, corrected=True,
                                         kernel=kernel, neighbours=nb_s, targets=fluid)

@@ -6,6 +6,7 @@ error against resolution).  Every number comes from the records.
 """
 from __future__ import annotations
 
+import textwrap
 from pathlib import Path
 
 import matplotlib
@@ -163,7 +164,13 @@ def _legend(ax, df, variant, style):
 #: solver options that get a row of panels each in the error-against-resolution
 #: figure (the scheme compared), so the line styles are left to the flow's own
 #: parameters (start, dt, ...)
-FACETS = ("wall_pressure_sweeps", "wall_prediction", "wall_ghost", "divergence")
+FACETS = ("wall_pressure_sweeps", "wall_prediction", "wall_pressure", "wall_ghost", "divergence")
+
+
+def _panel_title(name, where):
+    """The metric's name over its facet values, wrapped to the panel's width (three
+    facets on one line ran into the next panel's title)."""
+    return name + ("\n" + textwrap.fill(where, 44) if where else "")
 
 
 def _facet_rows(df, variant):
@@ -217,7 +224,7 @@ def _error_vs_n(df, kind, out_dir):
             ax.xaxis.set_major_formatter(matplotlib.ticker.ScalarFormatter())
             ax.xaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
             ax.set_xlabel("n (particles per unit length)")
-            ax.set_title(name + (f"\n{where}" if where else ""), fontsize=9)
+            ax.set_title(_panel_title(name, where), fontsize=9)
             ax.grid(True, which="both", alpha=0.3)
         _legend(row[-1], part, variant, style)
     fig.suptitle(f"{TITLES[kind]}: errors against resolution")
@@ -256,7 +263,7 @@ def _error_vs_dt(df, kind, out_dir):
                 drawn.append(g)
             ax.xaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
             ax.set_xlabel("time step used")
-            ax.set_title(name + (f"\n{where}" if where else ""), fontsize=9)
+            ax.set_title(_panel_title(name, where), fontsize=9)
             ax.grid(True, which="both", alpha=0.3)
         if drawn:
             _legend(row[-1], pd.concat(drawn), others, style)
