@@ -184,6 +184,25 @@ def test_the_ppe_with_solved_walls_is_symmetric_singular_and_exact_for_hydrostat
     residual = a @ p[rows] - rhs
     assert np.abs(rhs).max() > 1.0       # the gravity terms are not trivially zero
     assert np.abs(residual).max() < 1e-9 * np.abs(rhs).max()
+    # the solver's fixed set also holds walls the fluid does not reach this step:
+    # their rows are decoupled (P_w = 0), so the numbering stays the same
+    more = solved.copy()
+    more[np.flatnonzero(wall & ~solved)[:5]] = True
+    a2, _, rows2 = ppe.assemble(pos, vol, wall, kc, eta2, nb, np.zeros(2), more)
+    lone = ~solved[rows2] & wall[rows2]
+    assert lone.sum() == 5
+    assert a2[lone][:, ~lone].nnz == 0 and a2[~lone][:, lone].nnz == 0
+    assert np.allclose(a2.diagonal()[lone], a.diagonal()[:(~wall).sum()].mean())
+    # solved as singular on the coupled rows only: the lone walls come out at 0 and
+    # the rest as with the set of coupled walls alone
+    rhs2 = np.zeros(rows2.size)
+    rhs2[wall[rows2]] = wall_rhs[rows2[wall[rows2]]]
+    x2, ok = ppe.PressureSolver(rtol=1e-10).solve(a2, rhs2, np.zeros(rows2.size), 0,
+                                                  singular=~lone)
+    x1, ok1 = ppe.PressureSolver(rtol=1e-10).solve(a, rhs, np.zeros(rows.size), 0,
+                                                   singular=True)
+    assert ok and ok1 and np.abs(x2[lone]).max() < 1e-12
+    assert np.abs(x2[~lone] - x1).max() < 1e-7 * np.abs(x1).max()
 
 
 def test_solved_walls_take_no_sweeps_and_taylor_green_no_walls():

@@ -118,8 +118,8 @@ def wall_rows(pos, vol, is_wall, rho, gvec, kc, eta2, nb, per):
     extrapolation, weighted with the PPE's own pair weights C_wf = -2 w_wf
     instead of W_wf.  Any positive weights make it exact for a hydrostatic
     pressure; these make the joint matrix symmetric, C_wf being the fluid row's
-    coefficient of P_w too (equal volumes).  Returns (solved, rhs): the bool mask
-    of those walls and the rhs per particle.
+    coefficient of P_w too (equal volumes).  Returns (coupled, rhs): the bool mask
+    of the walls with fluid within their kernel support and the rhs per particle.
     """
     n = len(pos)
     weight, rhs = np.empty(n), np.empty(n)
@@ -133,8 +133,12 @@ def assemble(pos, vol, is_wall, kc, eta2, nb, per, solved=None):
     (unknowns x all particles, CSR, known columns only) and the unknowns' indices.
 
     The unknowns are the fluid particles, then the walls in ``solved`` (a bool
-    mask, see :func:`wall_rows`; default none).  A fluid row is Eq. 14's
-    Laplacian; a solved wall's row couples to its fluid neighbours only.  With
+    mask; default none).  A fluid row is Eq. 14's Laplacian; a solved wall's row
+    couples to its fluid neighbours only, and a solved wall with none within the
+    kernel support this step gets the decoupled row (mean fluid diagonal) P_w = 0:
+    the set of unknowns stays the same from step to step as the fluid moves in and
+    out of the walls' support, so an AMG hierarchy built on an earlier step still
+    numbers the same particles.  With
     the right-hand side -b + wall_term(W, P) (b the fluid rows' source of
     :func:`source`, the solved walls' rows those of :func:`wall_rows`),
     A P_u = rhs reproduces L_i(P) = b_i for the known wall pressures held in P.
@@ -160,6 +164,12 @@ def assemble(pos, vol, is_wall, kc, eta2, nb, per, solved=None):
     wall_cols = np.empty(wall_rowptr[-1], dtype=np.int64)
     _fill(pos, vol, is_wall, known, unknown, rows, kc, eta2, nb.indptr, nb.indices, per,
           rowptr, data, cols, wall_rowptr, wall_data, wall_cols)
+    if solved is not None:
+        diag = data[rowptr[:-1]]
+        lone = diag == 0.0
+        if lone.any():
+            # a lone row's off-diagonal entries (skin pairs) are zero too
+            data[rowptr[:-1][lone]] = diag[:fluid.size].mean()
     a = sp.csr_matrix((data, cols, rowptr), shape=(rows.size, rows.size))
     coupling = sp.csr_matrix((wall_data, wall_cols, wall_rowptr), shape=(rows.size, len(pos)))
     # the neighbour lists carry a skin beyond the kernel support, whose pairs have
@@ -260,7 +270,10 @@ class PressureSolver:
 
     def solve(self, a, rhs, x0, step, singular=False, same_matrix=False):
         """CG for a x = rhs from x0; ``same_matrix``: ``a`` is the matrix of the
-        last call (another right-hand side), so its hierarchy is kept."""
+        last call (another right-hand side), so its hierarchy is kept.
+        ``singular``: True when a 1 = 0, or a bool mask of the unknowns on which the
+        null vector is 1 (0 elsewhere, rows decoupled from them); the right-hand side
+        is projected off it and the solution has zero mean there."""
         self.last_reason = ""
         empty = int((a.diagonal() <= 0).sum())
         if empty:
@@ -268,8 +281,14 @@ class PressureSolver:
             self.last_iterations, self.last_residual = 0, float("nan")
             self.last_reason = f"{empty} fluid particle(s) without neighbours"
             return np.asarray(x0, dtype=float), False
-        if singular:
-            rhs = rhs - rhs.mean()
+        null = None
+        if isinstance(singular, np.ndarray):
+            null = singular.astype(bool)
+        elif singular:
+            null = np.ones(a.shape[0], dtype=bool)
+        if null is not None:
+            rhs = np.array(rhs, dtype=float)
+            rhs[null] -= rhs[null].mean()
             a = a + sp.identity(a.shape[0], format="csr") * (1e-10 * a.diagonal().mean())
         if a.shape[0] < AMG_MIN:
             precond = sp.diags(1.0 / a.diagonal())
@@ -292,6 +311,6 @@ class PressureSolver:
                      callback=count)
         self.last_iterations = iters[0]
         self.last_residual = float(np.linalg.norm(rhs - a @ x) / norm_b)
-        if singular:
-            x = x - x.mean()
+        if null is not None:
+            x[null] -= x[null].mean()
         return x, info == 0

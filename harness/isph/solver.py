@@ -132,6 +132,16 @@ class Solver:
         for key in SERIES:
             state.series.setdefault(key, [])
         self.fluid = state.fluid
+        #: wall_pressure = "ppe": the walls solved with the PPE, a set fixed at the
+        #: start (every wall within the kernel support plus dx of the fluid; grown
+        #: if the fluid ever comes nearer), see ppe.assemble
+        self._ppe_walls = None
+        if config.wall_pressure == "ppe" and state.is_wall.any():
+            near = find_neighbours(state.pos, self.support + config.dx, targets=state.is_wall,
+                                   period=self.per if self.periodic else None)
+            rows = np.repeat(np.arange(len(state.pos)), np.diff(near.indptr))
+            self._ppe_walls = np.bincount(rows, weights=self.fluid[near.indices],
+                                          minlength=len(state.pos)) > 0
         # (N, 1) masks for NumPy's where=: a masked update as a boolean fancy index
         # (u[fluid] += ...) gathers and scatters copies, about 10x the time at 40k
         self._fluid_col = self.fluid[:, None]
@@ -256,18 +266,24 @@ class Solver:
         div = operators.divergence(r_star, u_div, self.volume, h, kernel=kernel,
                                    neighbours=nb_s, targets=fluid,
                                    corrected=cfg.divergence == "corrected")
-        solved = None
+        solved, singular = None, not st.is_wall.any()
         if solve_walls:
-            solved, wall_rhs = ppe.wall_rows(r_star, self.volume, st.is_wall, cfg.rho,
-                                             self.gvec, self.kc, cfg.eta**2, nb_s,
-                                             self._per(nb_s))
+            coupled, wall_rhs = ppe.wall_rows(r_star, self.volume, st.is_wall, cfg.rho,
+                                              self.gvec, self.kc, cfg.eta**2, nb_s,
+                                              self._per(nb_s))
+            if (coupled & ~self._ppe_walls).any():
+                self._ppe_walls = self._ppe_walls | coupled   # a new size: a new hierarchy
+            solved = self._ppe_walls
         a, coupling, rows = ppe.assemble(r_star, self.volume, st.is_wall, self.kc,
                                          cfg.eta**2, nb_s, self._per(nb_s), solved)
         b = ppe.source(cfg.rho, self.alpha, dt, ratio[rows], div[rows])
         if solve_walls:
-            # the system is A P = -b (+ wall term): a solved wall's row holds -rhs
+            # the system is A P = -b (+ wall term): a solved wall's row holds -rhs.
+            # No Dirichlet value anywhere: A is singular on the fluid and the walls
+            # coupled to it (the other solved walls' rows are decoupled, P_w = 0)
             wall_row = ~fluid[rows]
             b[wall_row] = -wall_rhs[rows[wall_row]]
+            singular = fluid[rows] | coupled[rows]
         tm["ppe_assembly"] += time.perf_counter() - t0
 
         iterations, residual = 0, 0.0
@@ -280,11 +296,8 @@ class Solver:
                 tm["ppe_assembly"] += time.perf_counter() - t0
             wall_term = ppe.wall_term(coupling, pressure)
             t0 = time.perf_counter()
-            # closed (or periodic) with no Dirichlet value anywhere: with the walls
-            # solved for too, A 1 = 0, as in a periodic box
             p_f, ok = self.pressure_solver.solve(a, -b + wall_term, pressure[rows], st.step,
-                                                 singular=solve_walls or not st.is_wall.any(),
-                                                 same_matrix=sweep > 0)
+                                                 singular=singular, same_matrix=sweep > 0)
             tm["ppe_solve"] += time.perf_counter() - t0
             if not ok or not np.isfinite(p_f).all():
                 ps = self.pressure_solver
