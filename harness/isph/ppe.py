@@ -32,6 +32,7 @@ from numba import njit, prange
 from scipy.sparse.linalg import cg
 
 from ..operators import _sep, pair_weight
+from .walls import wall_fluid_pair
 
 
 @njit(parallel=True, cache=True)
@@ -88,7 +89,6 @@ def _wall_rows(pos, vol, is_wall, rho, gvec, kc, eta2, indptr, indices, per, wei
     """For every wall particle w: weight = sum_f C_wf over its fluid neighbours and
     rhs = rho sum_f C_wf g . (r_w - r_f), with C_wf = -2 w_wf > 0 the PPE's pair
     weight (zero for other particles)."""
-    d = pos.shape[1]
     for i in prange(pos.shape[0]):
         weight[i] = 0.0
         rhs[i] = 0.0
@@ -98,12 +98,7 @@ def _wall_rows(pos, vol, is_wall, rho, gvec, kc, eta2, indptr, indices, per, wei
             j = indices[p]
             if is_wall[j]:
                 continue
-            r2 = 0.0
-            gr = 0.0
-            for a in range(d):
-                x = _sep(pos, i, j, a, per)   # r_j - r_i = r_f - r_w
-                r2 += x * x
-                gr -= gvec[a] * x
+            r2, gr = wall_fluid_pair(pos, i, j, gvec, per)
             c = -2.0 * pair_weight(kc, r2, vol[j], eta2)
             weight[i] += c
             rhs[i] += rho * c * gr

@@ -45,6 +45,19 @@ def ghost_velocity(pos, vel, is_wall, kc, indptr, indices, per, out):
             out[i, a] = 2.0 * vel[i, a] - avg
 
 
+@njit(cache=True, inline="always")
+def wall_fluid_pair(pos, i, j, gvec, per):
+    """|r_w - r_f|^2 and g . (r_w - r_f) for wall i and fluid j: the distance and
+    the gravity head of Eq. 27 (also the PPE's solved-wall rows, ppe.wall_rows)."""
+    r2 = 0.0
+    gr = 0.0
+    for a in range(pos.shape[1]):
+        x = _sep(pos, i, j, a, per)  # r_j - r_i = -r_wf
+        r2 += x * x
+        gr -= gvec[a] * x
+    return r2, gr
+
+
 @njit(parallel=True, cache=True)
 def wall_pressure(pos, pressure, is_wall, rho, gvec, kc, indptr, indices, per):
     """Set the pressure of every wall particle from its fluid neighbours (in place)."""
@@ -58,12 +71,7 @@ def wall_pressure(pos, pressure, is_wall, rho, gvec, kc, indptr, indices, per):
             j = indices[p]
             if is_wall[j]:
                 continue
-            r2 = 0.0
-            gr = 0.0
-            for a in range(d):
-                x = _sep(pos, i, j, a, per)  # r_j - r_i = -r_wf
-                r2 += x * x
-                gr -= gvec[a] * x
+            r2, gr = wall_fluid_pair(pos, i, j, gvec, per)
             w = eval_c(kc, np.sqrt(r2))[0]
             sw += w
             sp += w * (pressure[j] + rho * gr)
