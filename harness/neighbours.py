@@ -44,6 +44,12 @@ class Neighbours:
         """Number of directed pairs (i, j), i != j."""
         return int(self.indptr[-1])
 
+    def touching(self, mask) -> np.ndarray:
+        """Bool per particle: its row lists at least one particle of ``mask``."""
+        n = self.indptr.size - 1
+        rows = np.repeat(np.arange(n), np.diff(self.indptr))
+        return np.bincount(rows, weights=np.asarray(mask)[self.indices], minlength=n) > 0
+
 
 @njit(cache=True)
 def _bounds(pos3):

@@ -61,11 +61,9 @@ def near_walls(fluid, neighbours, levels=2):
     sees it through that gradient (channel, u = y (1 - y), n = 20: d2u/dy2 =
     +4.1 and -0.9 on the first two fluid rows instead of -2; -1.94 on the third).
     """
-    n = len(fluid)
-    rows = np.repeat(np.arange(n), np.diff(neighbours.indptr))
     mark = ~fluid
     for _ in range(levels):
-        mark = mark | (np.bincount(rows, weights=mark[neighbours.indices], minlength=n) > 0)
+        mark = mark | neighbours.touching(mark)
     return mark & fluid
 
 

@@ -139,9 +139,7 @@ class Solver:
         if config.wall_pressure == "ppe" and state.is_wall.any():
             near = find_neighbours(state.pos, self.support + config.dx, targets=state.is_wall,
                                    period=self.per if self.periodic else None)
-            rows = np.repeat(np.arange(len(state.pos)), np.diff(near.indptr))
-            self._ppe_walls = np.bincount(rows, weights=self.fluid[near.indices],
-                                          minlength=len(state.pos)) > 0
+            self._ppe_walls = near.touching(self.fluid)
         # (N, 1) masks for NumPy's where=: a masked update as a boolean fancy index
         # (u[fluid] += ...) gathers and scatters copies, about 10x the time at 40k
         self._fluid_col = self.fluid[:, None]

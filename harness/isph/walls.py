@@ -61,7 +61,7 @@ def wall_fluid_pair(pos, i, j, gvec, per):
 @njit(parallel=True, cache=True)
 def wall_pressure(pos, pressure, is_wall, rho, gvec, kc, indptr, indices, per):
     """Set the pressure of every wall particle from its fluid neighbours (in place)."""
-    n, d = pos.shape
+    n = pos.shape[0]
     for i in prange(n):
         if not is_wall[i]:
             continue
