@@ -625,9 +625,9 @@ def cavity_ppe():
     captured = {}
     solve = s.pressure_solver.solve
 
-    def capture(a, rhs, x0, step, singular=False, same_matrix=False):
+    def capture(a, rhs, x0, step, **options):
         captured.update(a=a, rhs=rhs)
-        return solve(a, rhs, x0, step, singular, same_matrix)
+        return solve(a, rhs, x0, step, **options)
 
     s.pressure_solver.solve = capture
     for _ in range(5):

@@ -2,6 +2,7 @@
 ``wall_pressure_sweeps`` that remove the lag (SolverConfig, case field)."""
 import numpy as np
 import pytest
+import scipy.sparse as sp
 
 from harness.cases.base import CaseError
 from harness.cases.hydrostatic import HydrostaticCase, hydrostatic_pressure, tank_layout
@@ -217,3 +218,73 @@ def test_solved_walls_take_no_sweeps_and_taylor_green_no_walls():
         HydrostaticCase(model="VISC-01", n=20, wall_pressure="ppe", wall_pressure_sweeps=1)
     with pytest.raises(CaseError, match="no walls"):
         TaylorGreenCase(model="VISC-01", n=20, wall_pressure="ppe")
+
+
+def _chain(n, end_weight):
+    """A symmetric chain Laplacian (A 1 = 0, unit weights) whose last node hangs on
+    by ``end_weight``: a solved wall at the edge of the fluid's kernel support."""
+    w = np.ones(n - 1)
+    w[-1] = end_weight
+    a = np.zeros((n, n))
+    for k, c in enumerate(w):
+        a[k, k] += c
+        a[k + 1, k + 1] += c
+        a[k, k + 1] -= c
+        a[k + 1, k] -= c
+    return sp.csr_matrix(a)
+
+
+def test_the_incompatible_source_goes_to_the_absorbing_rows_not_to_a_weak_wall_row():
+    """A singular PPE's source must sum to zero.  Spread evenly over every row, the
+    excess also lands on a weakly coupled wall row, whose pressure then jumps by
+    excess / weight (the cavity with solved walls, n = 50, step 7: a wall at 1.7e3
+    among pressures within +-1.5).  Spread over the fluid rows only (absorb), the
+    wall row keeps its condition P_w = P_f.  The chain's end weight 1e-4 stands for
+    such a wall; the default must show the jump (> 10 x the fluid's pressure range;
+    measured 40 x) for the test to show why absorb exists."""
+    n = 40
+    a = _chain(n, 1e-4)
+    rhs = np.random.default_rng(3).normal(size=n) + 0.2   # sums to about 8, not 0
+    rhs[-1] = 0.0                                           # the wall row: P_w - P_f = 0
+    fluid = np.ones(n, dtype=bool)
+    fluid[-1] = False
+    spread_all, ok1 = ppe.PressureSolver(rtol=1e-12).solve(a, rhs, np.zeros(n), 0,
+                                                           singular=True)
+    absorbed, ok2 = ppe.PressureSolver(rtol=1e-12).solve(a, rhs, np.zeros(n), 0,
+                                                         singular=True, absorb=fluid)
+    assert ok1 and ok2
+    span = np.ptp(absorbed[:-1])
+    # what is left is the 1e-10 d diagonal shift's 1e-10 d P_w / weight: 1.8e-7 span
+    assert abs(absorbed[-1] - absorbed[-2]) < 1e-6 * span
+    assert abs(spread_all[-1] - spread_all[-2]) > 10 * span
+    with pytest.raises(ValueError, match="absorb selects none"):
+        ppe.PressureSolver().solve(a, rhs, np.zeros(n), 0, singular=True,
+                                   absorb=np.zeros(n, dtype=bool))
+
+
+def test_a_singular_solve_converges_from_a_warm_start_off_zero_mean():
+    """CG on a singular PPE runs with a preconditioner projected off the null vector
+    (ppe._off_null), so it cannot remove a residual along that vector: it has to
+    start from the projected residual.  The warm start is the last step's pressure,
+    of zero mean on the last step's null rows; when the set of coupled walls
+    changes, its mean on this step's rows is not zero, and on the shifted matrix
+    (a + 1e-10 d I) the initial residual has a part 1e-10 d sum(x0) along the null
+    vector.  A first version without the start's projection stalled in the cavity
+    with solved walls (n = 50, step 7: 1.1e-7 against rtol 1e-8 after 2000
+    iterations).  Here x0 = 1e6 everywhere on a 70 x 70 periodic Laplacian
+    (AMG-preconditioned) must converge to the tolerance and match the cold start."""
+    m = 70
+    one = sp.diags([np.full(m - 1, -1.0), np.full(m - 1, -1.0)], [-1, 1], shape=(m, m),
+                   format="lil")
+    one[0, m - 1] = one[m - 1, 0] = -1.0
+    one.setdiag(2.0)
+    one = one.tocsr()
+    a = (sp.kron(one, sp.identity(m)) + sp.kron(sp.identity(m), one)).tocsr()
+    assert a.shape[0] >= ppe.AMG_MIN
+    rhs = np.random.default_rng(5).normal(size=a.shape[0])
+    solver = ppe.PressureSolver(rtol=1e-8, maxiter=300)
+    warm, ok = solver.solve(a, rhs, np.full(a.shape[0], 1e6), 0, singular=True)
+    cold, ok_cold = ppe.PressureSolver(rtol=1e-8).solve(a, rhs, np.zeros(a.shape[0]), 0,
+                                                        singular=True)
+    assert ok and ok_cold and solver.last_residual < 1e-8
+    assert np.abs(warm - cold).max() < 1e-5 * np.abs(cold).max()

@@ -29,7 +29,7 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sp
 from numba import njit, prange
-from scipy.sparse.linalg import cg
+from scipy.sparse.linalg import LinearOperator, cg
 
 from ..operators import _sep, pair_weight
 from .walls import wall_fluid_pair
@@ -237,6 +237,23 @@ def _preconditioner(ml, cycle, a):
     return VCycle(ml, fine=a)
 
 
+def _off_null(precond, null):
+    """The preconditioner followed by the projection off the null vector (1 on
+    ``null``): P M P with P = I - e e^T / |e|^2, symmetric positive semidefinite.
+
+    The shifted matrix's near-null mode has the eigenvalue 1e-10 d; the source has
+    no part in it, but M r has, and CG then spends iterations resolving a mode the
+    solution is projected off anyway.  On PPE systems captured from the Re = 100
+    cavity with solved walls (n = 50): 21-23 iterations without the projection,
+    12-14 with it, the same as CG on the unshifted singular matrix."""
+    def apply(r):
+        z = np.asarray(precond @ r, dtype=float).ravel()
+        z[null] -= z[null].mean()
+        return z
+
+    return LinearOperator(precond.shape, matvec=apply, rmatvec=apply, dtype=float)
+
+
 class PressureSolver:
     """CG preconditioned by one V-cycle of a pyamg hierarchy (``amg``: one of
     :data:`AMG_METHODS`, rebuilt every few steps; ``cycle``: one of
@@ -263,12 +280,21 @@ class PressureSolver:
         self._ml = None
         self._size = None
 
-    def solve(self, a, rhs, x0, step, singular=False, same_matrix=False):
+    def solve(self, a, rhs, x0, step, singular=False, same_matrix=False, absorb=None):
         """CG for a x = rhs from x0; ``same_matrix``: ``a`` is the matrix of the
         last call (another right-hand side), so its hierarchy is kept.
+
         ``singular``: True when a 1 = 0, or a bool mask of the unknowns on which the
-        null vector is 1 (0 elsewhere, rows decoupled from them); the right-hand side
-        is projected off it and the solution has zero mean there."""
+        null vector is 1 (0 elsewhere, rows decoupled from them).  The right-hand
+        side is then made compatible (zero sum on the null rows) by spreading its
+        sum evenly over the rows in ``absorb`` (a bool mask within the null rows;
+        default all of them), CG runs on the range of ``a`` (:func:`_off_null`, and
+        from the projected initial residual, so that round-off along the null
+        vector cannot stall it), and the solution has zero mean on the null rows.
+        ``absorb``: the solved walls' rows are Neumann conditions whose weights
+        sum_f C_wf can be tiny for a wall at the edge of the fluid's support; a
+        share of the fluid's incompatible source there set such a wall's pressure
+        to 1.7e3 in a cavity whose pressures lie within +-1.5 (n = 50, step 7)."""
         self.last_reason = ""
         empty = int((a.diagonal() <= 0).sum())
         if empty:
@@ -282,8 +308,11 @@ class PressureSolver:
         elif singular:
             null = np.ones(a.shape[0], dtype=bool)
         if null is not None:
+            spread = null if absorb is None else null & np.asarray(absorb, dtype=bool)
+            if not spread.any():
+                raise ValueError("absorb selects none of the null rows")
             rhs = np.array(rhs, dtype=float)
-            rhs[null] -= rhs[null].mean()
+            rhs[spread] -= rhs[null].sum() / np.count_nonzero(spread)
             a = a + sp.identity(a.shape[0], format="csr") * (1e-10 * a.diagonal().mean())
         if a.shape[0] < AMG_MIN:
             precond = sp.diags(1.0 / a.diagonal())
@@ -302,10 +331,19 @@ class PressureSolver:
         if norm_b == 0.0:
             self.last_iterations, self.last_residual = 0, 0.0
             return np.zeros_like(rhs), True
-        x, info = cg(a, rhs, x0=x0, rtol=self.rtol, maxiter=self.maxiter, M=precond,
-                     callback=count)
+        if null is None:
+            x, info = cg(a, rhs, x0=x0, rtol=self.rtol, maxiter=self.maxiter, M=precond,
+                         callback=count)
+        else:
+            # the correction from x0, with the same stopping test |rhs - a x| <= rtol |rhs|
+            x = np.array(x0, dtype=float)
+            r0 = rhs - a @ x
+            r0[null] -= r0[null].mean()
+            dx, info = cg(a, r0, rtol=0.0, atol=self.rtol * norm_b, maxiter=self.maxiter,
+                          M=_off_null(precond, null), callback=count)
+            x += dx
         self.last_iterations = iters[0]
-        self.last_residual = float(np.linalg.norm(rhs - a @ x) / norm_b)
         if null is not None:
             x[null] -= x[null].mean()
+        self.last_residual = float(np.linalg.norm(rhs - a @ x) / norm_b)
         return x, info == 0

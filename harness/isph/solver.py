@@ -264,7 +264,7 @@ class Solver:
         div = operators.divergence(r_star, u_div, self.volume, h, kernel=kernel,
                                    neighbours=nb_s, targets=fluid,
                                    corrected=cfg.divergence == "corrected")
-        solved, singular = None, not st.is_wall.any()
+        solved, singular, absorb = None, not st.is_wall.any(), None
         if solve_walls:
             coupled, wall_rhs = ppe.wall_rows(r_star, self.volume, st.is_wall, cfg.rho,
                                               self.gvec, self.kc, cfg.eta**2, nb_s,
@@ -282,6 +282,7 @@ class Solver:
             wall_row = ~fluid[rows]
             b[wall_row] = -wall_rhs[rows[wall_row]]
             singular = fluid[rows] | coupled[rows]
+            absorb = fluid[rows]    # the walls' Neumann rows stay as they are
         tm["ppe_assembly"] += time.perf_counter() - t0
 
         iterations, residual = 0, 0.0
@@ -295,7 +296,8 @@ class Solver:
             wall_term = ppe.wall_term(coupling, pressure)
             t0 = time.perf_counter()
             p_f, ok = self.pressure_solver.solve(a, -b + wall_term, pressure[rows], st.step,
-                                                 singular=singular, same_matrix=sweep > 0)
+                                                 singular=singular, same_matrix=sweep > 0,
+                                                 absorb=absorb)
             tm["ppe_solve"] += time.perf_counter() - t0
             if not ok or not np.isfinite(p_f).all():
                 ps = self.pressure_solver
