@@ -69,11 +69,11 @@ class SolverConfig:
     symmetric (:func:`.ppe.wall_rows`, added 2026-12-17: from p = 0 the lagged
     extrapolation needs about n / 1.5 steps to reach the hydrostatic pressure,
     the solved walls one).  No particle then holds a Dirichlet value, so the
-    system is singular like a periodic one and the solution has zero mean.  Its
-    wall rows carry Eq. 27's gravity term only, not the normal flux of u*, so in a
-    moving flow the sources do not sum to zero and the projection spreads the
-    difference over the fluid rows (about 8 % of the right-hand side in a cavity
-    at n = 50): meant for the tank so far (README).
+    system is singular like a periodic one and the solution has zero mean.  In
+    a moving flow its sources do not sum to zero (Eq. 4's difference form is not
+    conservative: 8-10 % of the right-hand side in a cavity at n = 50); the
+    excess is spread over the fluid rows, so the wall rows keep their condition
+    (:meth:`.ppe.PressureSolver.solve`, ``absorb``; README).
     ``wall_pressure_sweeps``: extra PPE solves per step, each with the wall
     pressures extrapolated (Adami) from the solve before it; 0 (the default)
     leaves them one solve behind.  With

@@ -19,10 +19,12 @@ continuity equation as D rho/Dt = +rho div u); with alpha = 0.01 that sign
 drives the divergence up instead of down:
 ``tests/test_isph.py::test_projection_reduces_divergence`` shows both.
 
-Null space: with walls the wall coupling makes A non-singular.  In a fully
-periodic box A 1 = 0: the source is projected to zero mean and a diagonal
-shift of 1e-10 times the mean diagonal removes the constant mode, so the
-solution is the zero-mean pressure.
+Null space: with Adami's walls the wall coupling makes A non-singular.  In a
+fully periodic box, and with the walls solved in the PPE (:func:`wall_rows`),
+A 1 = 0: the source is made compatible (its sum spread over the fluid rows), a
+diagonal shift of 1e-10 times the mean diagonal keeps the AMG set-up regular,
+CG runs on the range of A (preconditioner projected off the constant), and the
+solution is the zero-mean pressure (:meth:`PressureSolver.solve`).
 """
 from __future__ import annotations
 
