@@ -131,6 +131,10 @@ def _visc01(pos, vals, vol, h, kid, eta2, indptr, indices, rows, per, out):
     k = vals.shape[1]
     for t in prange(rows.size):
         i = rows[t]
+        # components 0 and 1 (a velocity, a scalar) summed in scalars, further ones
+        # in out (see _interpolate)
+        s0 = 0.0
+        s1 = 0.0
         for p in range(indptr[i], indptr[i + 1]):
             j = indices[p]
             r2 = 0.0
@@ -138,9 +142,15 @@ def _visc01(pos, vals, vol, h, kid, eta2, indptr, indices, rows, per, out):
                 dx = _sep(pos, i, j, a, per)
                 r2 += dx * dx
             w = pair_weight(kc, r2, vol[j], eta2)
-            for c in range(k):
+            s0 += w * (vals[i, 0] - vals[j, 0])
+            if k > 1:
+                s1 += w * (vals[i, 1] - vals[j, 1])
+            for c in range(2, k):
                 out[i, c] += w * (vals[i, c] - vals[j, c])
-        for c in range(k):
+        out[i, 0] = 2.0 * s0
+        if k > 1:
+            out[i, 1] = 2.0 * s1
+        for c in range(2, k):
             out[i, c] *= 2.0
 
 
@@ -198,7 +208,11 @@ def _moment_sums(pos, vals, vol, kc, eta2, indptr, indices, per, i, m, b, s, rhs
     s[:] = 0.0
     rhs[:] = 0.0
     if pos.shape[1] == 2:
+        # components 0 and 1 (a pressure, a velocity: the solver's cases) are summed
+        # in scalars too, further ones in rhs and s (corrected gradient of a velocity
+        # at 40k: 14.8 -> 12.5 ms)
         m00 = m01 = m11 = b0 = b1 = 0.0
+        s0 = s1 = r00 = r01 = r10 = r11 = 0.0
         for p in range(indptr[i], indptr[i + 1]):
             j = indices[p]
             x0 = _sep(pos, i, j, 0, per)
@@ -211,13 +225,25 @@ def _moment_sums(pos, vals, vol, kc, eta2, indptr, indices, per, i, m, b, s, rhs
             m00 += wx0 * x0
             m01 += wx0 * x1
             m11 += wx1 * x1
-            for c in range(k):
+            du = vals[j, 0] - vals[i, 0]
+            s0 -= w * du
+            r00 += wx0 * du
+            r10 += wx1 * du
+            if k > 1:
+                du = vals[j, 1] - vals[i, 1]
+                s1 -= w * du
+                r01 += wx0 * du
+                r11 += wx1 * du
+            for c in range(2, k):
                 du = vals[j, c] - vals[i, c]
                 s[c] -= w * du
                 rhs[0, c] += wx0 * du
                 rhs[1, c] += wx1 * du
         m[0, 0], m[0, 1], m[1, 0], m[1, 1] = m00, m01, m01, m11
         b[0], b[1] = b0, b1
+        s[0], rhs[0, 0], rhs[1, 0] = s0, r00, r10
+        if k > 1:
+            s[1], rhs[0, 1], rhs[1, 1] = s1, r01, r11
         return
     m00 = m01 = m02 = m11 = m12 = m22 = b0 = b1 = b2 = 0.0
     for p in range(indptr[i], indptr[i + 1]):
@@ -294,7 +320,9 @@ def _visc04_sums(pos, vals, vol, kc, eta2, indptr, indices, per, i, m, tt):
     k = vals.shape[1]
     tt[:] = 0.0
     if pos.shape[1] == 2:
+        # components 0 and 1 in scalars too, further ones in tt (as in _moment_sums)
         m00 = m01 = m11 = 0.0
+        a00 = a01 = a11 = c00 = c01 = c11 = 0.0
         for p in range(indptr[i], indptr[i + 1]):
             j = indices[p]
             x0 = _sep(pos, i, j, 0, per)
@@ -307,12 +335,24 @@ def _visc04_sums(pos, vals, vol, kc, eta2, indptr, indices, per, i, m, tt):
             m00 += q00 * r2
             m01 += q01 * r2
             m11 += q11 * r2
-            for c in range(k):
+            du = vals[i, 0] - vals[j, 0]
+            a00 += q00 * du
+            a01 += q01 * du
+            a11 += q11 * du
+            if k > 1:
+                du = vals[i, 1] - vals[j, 1]
+                c00 += q00 * du
+                c01 += q01 * du
+                c11 += q11 * du
+            for c in range(2, k):
                 du = vals[i, c] - vals[j, c]
                 tt[0, 0, c] += q00 * du
                 tt[0, 1, c] += q01 * du
                 tt[1, 1, c] += q11 * du
         m[0, 0], m[0, 1], m[1, 0], m[1, 1] = m00, m01, m01, m11
+        tt[0, 0, 0], tt[0, 1, 0], tt[1, 1, 0] = a00, a01, a11
+        if k > 1:
+            tt[0, 0, 1], tt[0, 1, 1], tt[1, 1, 1] = c00, c01, c11
         return
     m00 = m01 = m02 = m11 = m12 = m22 = 0.0
     for p in range(indptr[i], indptr[i + 1]):
@@ -530,6 +570,11 @@ def _gradient_plain(pos, vals, vol, h, kid, eta2, indptr, indices, rows, per, ou
     k = vals.shape[1]
     for t in prange(rows.size):
         i = rows[t]
+        # component 0 (the shifting's concentration gradient, every step) summed in
+        # scalars, as in _interpolate; further ones in out
+        g0 = 0.0
+        g1 = 0.0
+        g2 = 0.0
         for p in range(indptr[i], indptr[i + 1]):
             j = indices[p]
             # r_i - r_j per axis, written out: in a loop over range(d), d known only
@@ -538,12 +583,20 @@ def _gradient_plain(pos, vals, vol, h, kid, eta2, indptr, indices, rows, per, ou
             x1 = -_sep(pos, i, j, 1, per)
             x2 = -_sep(pos, i, j, 2, per) if three else 0.0
             f = vol[j] * f_c(kc, math.sqrt(x0 * x0 + x1 * x1 + x2 * x2))
-            for c in range(k):
+            fv = vals[j, 0] * f
+            g0 += fv * x0
+            g1 += fv * x1
+            g2 += fv * x2
+            for c in range(1, k):
                 fv = vals[j, c] * f
                 out[i, c, 0] += fv * x0
                 out[i, c, 1] += fv * x1
                 if three:
                     out[i, c, 2] += fv * x2
+        out[i, 0, 0] = g0
+        out[i, 0, 1] = g1
+        if three:
+            out[i, 0, 2] = g2
 
 
 def gradient(pos, values, volume, h, *, corrected=True, kernel="cubic", eta=None,
@@ -646,22 +699,31 @@ def pressure_gradient(pos, pressure, volume, h, *, kernel="cubic", neighbours=No
 @njit(parallel=True, cache=True, fastmath=True)
 def _interpolate(pos, vals, vol, h, kid, eta2, indptr, indices, rows, per, out):
     d = pos.shape[1]
+    three = d == 3
     kc = kernel_constants(kid, h, d)
     k = vals.shape[1]
     for t in prange(rows.size):
         i = rows[t]
         w0 = vol[i] * eval_c(kc, 0.0)[0]
-        for c in range(k):
+        # component 0 (the solver's density, every step) summed in a scalar, which the
+        # compiler keeps in a register (10.5 -> 9.0 ms at 40k particles, 2D); further
+        # ones in out
+        acc = w0 * vals[i, 0]
+        for c in range(1, k):
             out[i, c] = w0 * vals[i, c]
         for p in range(indptr[i], indptr[i + 1]):
             j = indices[p]
-            r2 = 0.0
-            for a in range(d):
-                dx = -_sep(pos, i, j, a, per)
-                r2 += dx * dx
+            x0 = _sep(pos, i, j, 0, per)
+            x1 = _sep(pos, i, j, 1, per)
+            r2 = x0 * x0 + x1 * x1
+            if three:
+                x2 = _sep(pos, i, j, 2, per)
+                r2 += x2 * x2
             w = vol[j] * eval_c(kc, math.sqrt(r2))[0]
-            for c in range(k):
+            acc += w * vals[j, 0]
+            for c in range(1, k):
                 out[i, c] += w * vals[j, c]
+        out[i, 0] = acc
 
 
 def interpolate(pos, values, volume, h, *, kernel="cubic", neighbours=None,
