@@ -481,9 +481,10 @@ def _prepare(pos, values, volume, h, kernel, eta, neighbours, targets):
         raise ValueError(f"pos must have shape (N, 2) or (N, 3), got {pos.shape}")
     n = pos.shape[0]
     vals = np.asarray(values, dtype=np.float64)
-    if vals.ndim not in (1, 2) or vals.shape[0] != n:
-        raise ValueError(f"values must have shape ({n},) or ({n}, k) to match pos, "
-                         f"got {vals.shape}")
+    no_components = vals.ndim == 2 and vals.shape[1] == 0  # the loops write component 0
+    if vals.ndim not in (1, 2) or vals.shape[0] != n or no_components:
+        raise ValueError(f"values must have shape ({n},) or ({n}, k) with k >= 1 to "
+                         f"match pos, got {vals.shape}")
     scalar = vals.ndim == 1
     vals = np.ascontiguousarray(vals.reshape(n, 1) if scalar else vals)
     vol = np.broadcast_to(np.asarray(volume, dtype=np.float64), (n,))

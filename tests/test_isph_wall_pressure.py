@@ -288,3 +288,53 @@ def test_a_singular_solve_converges_from_a_warm_start_off_zero_mean():
                                                         singular=True)
     assert ok and ok_cold and solver.last_residual < 1e-8
     assert np.abs(warm - cold).max() < 1e-5 * np.abs(cold).max()
+
+
+def test_the_cycle_projected_off_the_constant_saves_iterations_with_solved_walls():
+    """A cavity PPE with solved walls (n = 50, Re = 100, the system of step 30, as the
+    solver hands it over: a null-vector mask on the coupled rows, the fluid rows
+    absorbing, lone walls decoupled).  PressureSolver's CG with its V-cycle projected
+    off the constant must need clearly fewer iterations than CG with the same V-cycle
+    unprojected on the same shifted, compatible system (measured 11 against 18 here,
+    12-14 against 21-23 on systems captured later in the run; bound 0.8x), and both
+    must solve it: the lone walls at P = 0, the rest agreeing to the tolerance
+    (measured 1.8e-9 relative)."""
+    from scipy.sparse.linalg import cg
+
+    from harness.cases.cavity import CavityCase, cavity_layout
+    from harness.cases.isph_common import config_for
+    from harness.isph.multigrid import VCycle
+
+    n = 50
+    pos, vel, wall = cavity_layout(n)
+    case = CavityCase(model="VISC-04", n=n, re=100.0, wall_pressure="ppe")
+    s = Solver(config_for(case, nu=0.01, u_ref=1.0), initial_state(pos, vel, wall),
+               domain=(np.zeros(2), np.ones(2)), series_every=10**9)
+    captured = {}
+    solve = s.pressure_solver.solve
+
+    def capture(a, rhs, x0, step, **options):
+        captured.update(a=a, rhs=np.array(rhs), x0=np.array(x0), **options)
+        return solve(a, rhs, x0, step, **options)
+
+    s.pressure_solver.solve = capture
+    for _ in range(30):
+        s.step()
+    a, rhs, x0 = captured["a"], captured["rhs"], captured["x0"]
+    null, absorb = captured["singular"], captured["absorb"]
+    assert isinstance(null, np.ndarray) and (~null).any() and not absorb.all()
+    ours = ppe.PressureSolver(rtol=1e-8)
+    x, ok = ours.solve(a, rhs, x0, 0, singular=null, absorb=absorb)
+    assert ok and np.abs(x[~null]).max() < 1e-12
+    b = rhs.copy()
+    b[absorb] -= b[null].sum() / absorb.sum()
+    shifted = a + sp.identity(a.shape[0], format="csr") * (1e-10 * a.diagonal().mean())
+    plain = [0]
+    y, info = cg(shifted, b, x0=x0, rtol=1e-8, M=VCycle(ppe._amg_hierarchy(shifted,
+                                                                            "ruge_stuben"),
+                                                        fine=shifted),
+                 callback=lambda _: plain.__setitem__(0, plain[0] + 1))
+    y[null] -= y[null].mean()
+    assert info == 0
+    assert ours.last_iterations <= 0.8 * plain[0]
+    assert np.abs(x - y).max() < 1e-5 * np.abs(x).max()

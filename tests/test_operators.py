@@ -300,6 +300,8 @@ def test_unknown_model_and_bad_shapes():
         op.laplacian("VISC-9", pos, np.zeros(10), 0.01, 0.1)
     with pytest.raises(ValueError, match="to match pos"):
         op.laplacian("VISC-01", pos, np.zeros(9), 0.01, 0.1)
+    with pytest.raises(ValueError, match="k >= 1"):
+        op.interpolate(pos, np.zeros((10, 0)), 0.01, 0.1)
     with pytest.raises(ValueError, match="positive"):
         op.laplacian("VISC-01", pos, np.zeros(10), 0.01, -1.0)
     assert op.MODELS == ("VISC-01", "VISC-02", "VISC-03", "VISC-04")

@@ -241,7 +241,9 @@ def _preconditioner(ml, cycle, a):
 
 def _off_null(precond, null):
     """The preconditioner followed by the projection off the null vector (1 on
-    ``null``): P M P with P = I - e e^T / |e|^2, symmetric positive semidefinite.
+    ``null``): P M with P = I - e e^T / |e|^2.  CG hands it residuals orthogonal
+    to e (its start is projected), on which P M equals P M P, symmetric positive
+    definite there.
 
     The shifted matrix's near-null mode has the eigenvalue 1e-10 d; the source has
     no part in it, but M r has, and CG then spends iterations resolving a mode the
