@@ -5,6 +5,23 @@ from harness import particles
 from harness.kernels import support_radius
 
 
+def last_ppe_system(solver, steps):
+    """Run ``steps`` solver steps and return the arguments of the last PPE solve:
+    a dict with a, rhs, x0 (copies) and the keyword options (singular, absorb, ...)."""
+    captured = {}
+    solve = solver.pressure_solver.solve
+
+    def capture(a, rhs, x0, step, **options):
+        captured.update(a=a, rhs=np.array(rhs), x0=np.array(x0), **options)
+        return solve(a, rhs, x0, step, **options)
+
+    solver.pressure_solver.solve = capture
+    for _ in range(steps):
+        solver.step()
+    solver.pressure_solver.solve = solve
+    return captured
+
+
 def make_lattice(n, dim=2, c=1.3, kernel="cubic", amplitude=0.0, seed=7):
     """Padded lattice on the unit box: (pos, inside, dx, h)."""
     dx = 1.0 / n

@@ -7,6 +7,7 @@ from harness import particles
 from harness.isph import FlowState, Solver, SolverConfig, SolverDiverged, ppe, shifting, walls
 from harness.kernels import kernel_constants, kernel_id, support_radius
 from harness.neighbours import find_neighbours
+from conftest import last_ppe_system
 
 
 def periodic_box(n, amplitude=0.0, seed=1):
@@ -622,16 +623,7 @@ def cavity_ppe():
     pos, vel, wall = cavity_layout(n)
     cfg = SolverConfig(model="VISC-01", dx=1.0 / n, nu=1e-3, dt=2e-3)
     s = Solver(cfg, initial_state(pos, vel, wall), series_every=10**9)
-    captured = {}
-    solve = s.pressure_solver.solve
-
-    def capture(a, rhs, x0, step, **options):
-        captured.update(a=a, rhs=rhs)
-        return solve(a, rhs, x0, step, **options)
-
-    s.pressure_solver.solve = capture
-    for _ in range(5):
-        s.step()
+    captured = last_ppe_system(s, 5)
     return captured["a"], captured["rhs"]
 
 

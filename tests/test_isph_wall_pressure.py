@@ -11,6 +11,7 @@ from harness.cases.taylor_green import TaylorGreenCase
 from harness.isph import Solver, SolverConfig, ppe
 from harness.kernels import kernel_constants, kernel_id, support_radius
 from harness.neighbours import find_neighbours
+from conftest import last_ppe_system
 
 
 def one_step_pressure_error(n, sweeps, wall_pressure="adami"):
@@ -310,16 +311,7 @@ def test_the_cycle_projected_off_the_constant_saves_iterations_with_solved_walls
     case = CavityCase(model="VISC-04", n=n, re=100.0, wall_pressure="ppe")
     s = Solver(config_for(case, nu=0.01, u_ref=1.0), initial_state(pos, vel, wall),
                domain=(np.zeros(2), np.ones(2)), series_every=10**9)
-    captured = {}
-    solve = s.pressure_solver.solve
-
-    def capture(a, rhs, x0, step, **options):
-        captured.update(a=a, rhs=np.array(rhs), x0=np.array(x0), **options)
-        return solve(a, rhs, x0, step, **options)
-
-    s.pressure_solver.solve = capture
-    for _ in range(30):
-        s.step()
+    captured = last_ppe_system(s, 30)
     a, rhs, x0 = captured["a"], captured["rhs"], captured["x0"]
     null, absorb = captured["singular"], captured["absorb"]
     assert isinstance(null, np.ndarray) and (~null).any() and not absorb.all()
