@@ -330,3 +330,47 @@ def test_the_cycle_projected_off_the_constant_saves_iterations_with_solved_walls
     assert info == 0
     assert ours.last_iterations <= 0.8 * plain[0]
     assert np.abs(x - y).max() < 1e-5 * np.abs(x).max()
+
+
+def test_a_run_with_solved_walls_resumes_with_its_wall_set_and_equals_the_uninterrupted_run(
+        tmp_path):
+    """wall_pressure = "ppe": the set of solved walls is fixed at the start and grows
+    when the fluid comes nearer, so after 100 steps of the n = 20 cavity it is not the
+    set the checkpoint's positions give (measured: 10 walls differ).  Found anew on
+    resume, it changed the matrix and the preconditioner, and the resumed run ended
+    2e-9 off in pressure after 200 steps.  The checkpoint now carries the set: the
+    resumed run is the uninterrupted one, bit for bit."""
+    from harness.cases.cavity import cavity_layout, reflect_into, wall_geometry
+    from harness.isph import FlowState
+
+    n, steps = 20, 200
+    cfg = SolverConfig(model="VISC-04", dx=1 / n, nu=0.01, u_ref=1.0, wall_pressure="ppe",
+                       amg_every=10)
+    kw = dict(domain=(np.zeros(2), np.ones(2)), constraint=reflect_into(False),
+              wall_geometry=wall_geometry(False))
+
+    def state():
+        pos, vel, wall = cavity_layout(n)
+        return initial_state(pos, vel, wall)
+
+    full = Solver(cfg, state(), **kw)
+    for _ in range(steps):
+        full.step()
+    ck = tmp_path / "ck.npz"
+    Solver(cfg, state(), checkpoint=ck, checkpoint_every=steps // 2, **kw).run(
+        steps // 2 * full.dt)
+    carried = FlowState.load(ck)
+    assert carried.ppe_walls is not None and carried.ppe_walls.sum() > 0
+    fresh = FlowState.load(ck)
+    fresh.ppe_walls = None
+    anew = Solver(cfg, fresh, **kw).state.ppe_walls
+    assert (anew ^ carried.ppe_walls).any()        # the case this test is about
+    resumed = Solver.resume(cfg, state(), ck, checkpoint_every=steps // 2, **kw)
+    assert np.array_equal(resumed.state.ppe_walls, carried.ppe_walls)
+    resumed.run(steps * resumed.dt)
+    a, b = full.state, resumed.state
+    assert b.step == steps
+    assert np.array_equal(a.ppe_walls, b.ppe_walls)
+    assert np.array_equal(a.pos, b.pos)
+    assert np.array_equal(a.velocity, b.velocity)
+    assert np.array_equal(a.pressure, b.pressure)

@@ -134,12 +134,16 @@ class Solver:
         self.fluid = state.fluid
         #: wall_pressure = "ppe": the walls solved with the PPE, a set fixed at the
         #: start (every wall within the kernel support plus dx of the fluid; grown
-        #: if the fluid ever comes nearer), see ppe.assemble
-        self._ppe_walls = None
+        #: if the fluid ever comes nearer), see ppe.assemble; held (and
+        #: checkpointed) by the state, a resumed run continues with the same set
         if config.wall_pressure == "ppe" and state.is_wall.any():
-            near = find_neighbours(state.pos, self.support + config.dx, targets=state.is_wall,
-                                   period=self.per if self.periodic else None)
-            self._ppe_walls = near.touching(self.fluid)
+            if state.ppe_walls is None:
+                near = find_neighbours(state.pos, self.support + config.dx,
+                                       targets=state.is_wall,
+                                       period=self.per if self.periodic else None)
+                state.ppe_walls = near.touching(self.fluid)
+        else:
+            state.ppe_walls = None
         # (N, 1) masks for NumPy's where=: a masked update as a boolean fancy index
         # (u[fluid] += ...) gathers and scatters copies, about 10x the time at 40k
         self._fluid_col = self.fluid[:, None]
@@ -269,9 +273,9 @@ class Solver:
             coupled, wall_rhs = ppe.wall_rows(r_star, self.volume, st.is_wall, cfg.rho,
                                               self.gvec, self.kc, cfg.eta**2, nb_s,
                                               self._per(nb_s))
-            if (coupled & ~self._ppe_walls).any():
-                self._ppe_walls = self._ppe_walls | coupled   # a new size: a new hierarchy
-            solved = self._ppe_walls
+            if (coupled & ~st.ppe_walls).any():
+                st.ppe_walls = st.ppe_walls | coupled   # a new size: a new hierarchy
+            solved = st.ppe_walls
         a, coupling, rows = ppe.assemble(r_star, self.volume, st.is_wall, self.kc,
                                          cfg.eta**2, nb_s, self._per(nb_s), solved)
         b = ppe.source(cfg.rho, self.alpha, dt, ratio[rows], div[rows])

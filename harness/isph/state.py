@@ -41,6 +41,11 @@ class FlowState:
     ppe_iterations: int = 0
     #: 0, or the step of a checkpoint written before ``ppe_iterations`` was kept
     ppe_from_step: int = 0
+    #: wall_pressure = "ppe": the walls solved with the PPE so far (a mask over all
+    #: particles; the solver grows it, never shrinks it).  Checkpointed, because the
+    #: set a resumed run would find anew from its positions is not the one the run
+    #: had: another matrix, another preconditioner, a result off by the CG tolerance
+    ppe_walls: np.ndarray = None
 
     def __post_init__(self):
         self.pos = np.ascontiguousarray(self.pos, dtype=np.float64)
@@ -57,7 +62,7 @@ class FlowState:
     def renumber(self, perm) -> None:
         """Put particle perm[k] at index k in every per-particle array (``is_wall``
         included, so a permutation that moves walls stays consistent)."""
-        for name in ("pos", "velocity", "is_wall", "pressure", "density_ref"):
+        for name in ("pos", "velocity", "is_wall", "pressure", "density_ref", "ppe_walls"):
             values = getattr(self, name)
             if values is not None:
                 setattr(self, name, values[perm])
@@ -71,12 +76,13 @@ class FlowState:
         try:
             series = {f"series_{k}": np.asarray(v) for k, v in self.series.items()}
             timers = {f"timer_{k}": float(v) for k, v in self.timers.items()}
+            extra = {} if self.ppe_walls is None else {"ppe_walls": self.ppe_walls}
             np.savez(tmp, pos=self.pos, velocity=self.velocity, is_wall=self.is_wall,
                      pressure=self.pressure, t=self.t, step=self.step,
                      density_ref=self.density_ref, wall_s=self.wall_s, cpu_s=self.cpu_s,
                      timers_from_step=self.timers_from_step,
                      ppe_iterations=self.ppe_iterations, ppe_from_step=self.ppe_from_step,
-                     **series, **timers)
+                     **series, **timers, **extra)
             os.replace(tmp, path)
         except BaseException:
             Path(tmp).unlink(missing_ok=True)
@@ -96,6 +102,8 @@ class FlowState:
                        cpu_s=float(z["cpu_s"]) if "cpu_s" in z.files else 0.0,
                        timers={k[len("timer_"):]: float(z[k]) for k in z.files
                                if k.startswith("timer_")},
+                       # before 2026-12-19 the set was not kept: found anew on resume
+                       ppe_walls=z["ppe_walls"] if "ppe_walls" in z.files else None,
                        timers_from_step=(int(z["timers_from_step"]) if "cpu_s" in z.files
                                          else int(z["step"])),
                        **({"ppe_iterations": int(z["ppe_iterations"]),
