@@ -21,6 +21,7 @@ committed reference of the same geometry and Re; its id is recorded.
 """
 from __future__ import annotations
 
+import bisect
 from dataclasses import dataclass
 from typing import ClassVar
 
@@ -35,6 +36,8 @@ from .base import id_neutral, require
 from .isph_common import ISPHCase, config_for, initial_state, run_solver, solver_metrics, thin
 
 LAYERS = 4
+#: the start-up is not a steady state: no steady time before this
+STEADY_T_MIN = 2.0
 CYLINDER = (*CYLINDER_CENTRE, CYLINDER_RADIUS)
 
 
@@ -132,17 +135,16 @@ class CavityCase(ISPHCase):
         pos[fluid] = particles.perturb(pos[fluid], 1.0 / self.n, self.amplitude, self.seed)
         cfg = config_for(self, nu=1.0 / self.re, u_ref=1.0)
         every = self.checkpoint_every - self.checkpoint_every % cfg.amg_every
-        steady = {"t": None}
+        # the series entries scanned so far, and the steady time if found; a resumed
+        # run scans the checkpoint's series first, so it finds the same time
+        steady = {"t": None, "seen": 0}
 
         def watch(solver):
             s = solver.state.series
-            t, ke = s["t"], s["kinetic_energy"]
-            if solver.state.t < 2.0 or len(t) < 3 or steady["t"] is not None:
-                return steady["t"] is not None and self.stop_at_steady
-            back = int(np.searchsorted(t, t[-1] - 1.0))
-            rate = abs(ke[-1] - ke[back]) / max(t[-1] - t[back], 1e-12) / max(ke[-1], 1e-300)
-            if rate < self.steady_tol:
-                steady["t"] = float(solver.state.t)
+            if steady["t"] is None and len(s["t"]) > steady["seen"]:
+                steady["t"] = steady_time(s["t"], s["kinetic_energy"], self.steady_tol,
+                                          start=steady["seen"])
+                steady["seen"] = len(s["t"])
             return steady["t"] is not None and self.stop_at_steady
 
         state = initial_state(pos, vel, wall)
@@ -150,6 +152,7 @@ class CavityCase(ISPHCase):
                                     series_every=10, checkpoint_every=every, callback=watch,
                                     constraint=reflect_into(self.cylinder),
                                     wall_geometry=wall_geometry(self.cylinder))
+        watch(solver)   # a run resumed from a checkpoint at t_end takes no step
         return {**solver_metrics(solver, wall_s), **self._sample(solver),
                 "wall_reflections": int(solver.reflections),
                 "steady_time": steady["t"], "steady_criterion":
@@ -190,6 +193,23 @@ class CavityCase(ISPHCase):
         out.update(compare_references(out, re=self.re, cylinder=self.cylinder))
         out["particles"] = _snapshot(solver)
         return out
+
+
+def steady_time(t, ke, tol, *, start=0, t_min=STEADY_T_MIN):
+    """The first time of the kinetic-energy series at which |dKE/dt| / KE over the
+    last unit of time is below ``tol`` (entries from ``start`` on, at t >= t_min and
+    with at least two earlier entries), or None.  A function of the series alone, so
+    a run resumed from a checkpoint (which carries the series) finds the time the
+    uninterrupted run found; before 2026-12-19 the case kept it in memory only, and a
+    run resumed after its steady time recorded the resume's time instead."""
+    for k in range(max(start, 2), len(t)):
+        if t[k] < t_min:
+            continue
+        back = bisect.bisect_left(t, t[k] - 1.0, 0, k + 1)
+        rate = abs(ke[k] - ke[back]) / max(t[k] - t[back], 1e-12) / max(ke[k], 1e-300)
+        if rate < tol:
+            return float(t[k])
+    return None
 
 
 def _floats(values):
