@@ -33,7 +33,7 @@ def test_a_cavity_resumed_after_its_steady_time_records_that_time(tmp_path, monk
     the steady time is 2.64, not the first entry scanned.  The first run is killed at
     step 140 (t = 2.84, a checkpoint step, after the steady time); the rerun resumes
     there and runs to t = 4.  Before, the steady time lived only in the killed process,
-    and the resumed run recorded the first entry it checked, 2.84."""
+    and the resumed run recorded the time of its first step, 2.864."""
     monkeypatch.setenv("HARNESS_CHECKPOINT_DIR", str(tmp_path / "ck"))
     case = CavityCase(model="VISC-01", n=16, re=100.0, t_end=4.0, steady_tol=0.12,
                       checkpoint_every=20)

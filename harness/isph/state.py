@@ -54,6 +54,8 @@ class FlowState:
         self.is_wall = np.asarray(self.is_wall, dtype=bool).reshape(n)
         if self.pressure is None:
             self.pressure = np.zeros(n)
+        if self.ppe_walls is not None:
+            self.ppe_walls = np.asarray(self.ppe_walls, dtype=bool).reshape(n)
 
     @property
     def fluid(self) -> np.ndarray:
