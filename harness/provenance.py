@@ -32,10 +32,24 @@ def _git_commit() -> str:
 CODE_COMMIT = _git_commit()
 
 
+def _cpu_target() -> str:
+    """The CPU numba compiles for (llvmlite's host CPU name, e.g. "skylake-avx512").
+
+    Each session runs on a new virtual machine; a record that does not reproduce
+    bit for bit elsewhere should say what it ran on, beside the library versions."""
+    try:
+        import llvmlite.binding as llvm
+
+        return str(llvm.get_host_cpu_name())
+    except Exception:   # noqa: BLE001 - provenance must never stop a run
+        return "unknown"
+
+
 @lru_cache(maxsize=1)
 def _versions() -> tuple:
     import numba
     import numpy
+    import pyamg
     import scipy
 
     from . import __version__
@@ -43,8 +57,9 @@ def _versions() -> tuple:
     return (("harness", __version__), ("git_commit", None),
             ("python", platform.python_version()), ("numpy", numpy.__version__),
             ("numba", numba.__version__), ("scipy", scipy.__version__),
+            ("pyamg", pyamg.__version__),
             ("host", platform.node()), ("machine", platform.machine()),
-            ("cpu_count", os.cpu_count()))
+            ("cpu_target", _cpu_target()), ("cpu_count", os.cpu_count()))
 
 
 def _now() -> str:

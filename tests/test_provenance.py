@@ -14,9 +14,11 @@ def test_each_record_gets_its_own_date_and_dict(monkeypatch):
                                       "2026-12-15T06:00:00+00:00")
     a["git_commit"] = "edited"
     assert b["git_commit"] == prov.CODE_COMMIT != "edited"
-    for key in ("harness", "git_commit", "python", "numpy", "numba", "scipy", "host",
-                "machine", "cpu_count", "date"):
+    for key in ("harness", "git_commit", "python", "numpy", "numba", "scipy", "pyamg",
+                "host", "machine", "cpu_target", "cpu_count", "date"):
         assert key in b
+    # what numba compiles for, e.g. "skylake-avx512": a real name, not the fallback
+    assert b["cpu_target"] not in ("", "unknown", "generic")
 
 
 def test_the_commit_is_the_one_imported(monkeypatch):
