@@ -33,14 +33,39 @@ CODE_COMMIT = _git_commit()
 
 
 def _cpu_target() -> str:
-    """The CPU numba compiles for (llvmlite's host CPU name, e.g. "skylake-avx512").
-
-    Each session runs on a new virtual machine; a record that does not reproduce
-    bit for bit elsewhere should say what it ran on, beside the library versions."""
+    """The CPU numba compiles for (llvmlite's host CPU name, e.g. "skylake-avx512")."""
     try:
         import llvmlite.binding as llvm
 
         return str(llvm.get_host_cpu_name())
+    except Exception:   # noqa: BLE001 - provenance must never stop a run
+        return "unknown"
+
+
+def _blas_kernels() -> str:
+    """The BLAS libraries NumPy and SciPy loaded, with the kernel set each chose
+    ("openblas 0.3.30 SkylakeX; ..."), from threadpoolctl.
+
+    OpenBLAS picks its kernels by CPU at load time, and they round differently: the
+    PPE's CG (dot products, norms, axpy) then differs at round-off, and a chaotic
+    flow amplifies that.  Measured: the Re = 1000 cavity, VISC-01, dx = 0.025, walls
+    solved in the PPE, to t = 40, same commit and library versions on one machine
+    gives u_min -0.34632950226520676 with the SkylakeX kernels and
+    -0.34769061318257666 with OPENBLAS_CORETYPE=Haswell, which is bit for bit the
+    2026-12-17 record made on another machine.  So a record names its kernels, and
+    one made elsewhere reproduces with OPENBLAS_CORETYPE set to them."""
+    try:
+        from threadpoolctl import threadpool_info
+
+        seen = []
+        for lib in threadpool_info():
+            if lib.get("user_api") != "blas":
+                continue
+            name = " ".join(str(lib[k]) for k in ("internal_api", "version", "architecture")
+                            if lib.get(k))
+            if name not in seen:
+                seen.append(name)
+        return "; ".join(seen) or "none found"
     except Exception:   # noqa: BLE001 - provenance must never stop a run
         return "unknown"
 
@@ -51,6 +76,7 @@ def _versions() -> tuple:
     import numpy
     import pyamg
     import scipy
+    import scipy.sparse.linalg  # noqa: F401 - loads SciPy's BLAS, so it is listed
 
     from . import __version__
 
@@ -59,7 +85,8 @@ def _versions() -> tuple:
             ("numba", numba.__version__), ("scipy", scipy.__version__),
             ("pyamg", pyamg.__version__),
             ("host", platform.node()), ("machine", platform.machine()),
-            ("cpu_target", _cpu_target()), ("cpu_count", os.cpu_count()))
+            ("cpu_target", _cpu_target()), ("blas", _blas_kernels()),
+            ("cpu_count", os.cpu_count()))
 
 
 def _now() -> str:

@@ -15,10 +15,12 @@ def test_each_record_gets_its_own_date_and_dict(monkeypatch):
     a["git_commit"] = "edited"
     assert b["git_commit"] == prov.CODE_COMMIT != "edited"
     for key in ("harness", "git_commit", "python", "numpy", "numba", "scipy", "pyamg",
-                "host", "machine", "cpu_target", "cpu_count", "date"):
+                "host", "machine", "cpu_target", "blas", "cpu_count", "date"):
         assert key in b
     # what numba compiles for, e.g. "skylake-avx512": a real name, not the fallback
     assert b["cpu_target"] not in ("", "unknown", "generic")
+    # the BLAS kernels NumPy and SciPy use, which set the CG's round-off
+    assert b["blas"] not in ("", "unknown", "none found")
 
 
 def test_the_commit_is_the_one_imported(monkeypatch):
