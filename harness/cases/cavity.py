@@ -201,7 +201,8 @@ def steady_time(t, ke, tol, *, start=0, t_min=STEADY_T_MIN):
     with at least two earlier entries), or None.  A function of the series alone, so
     a run resumed from a checkpoint (which carries the series) finds the time the
     uninterrupted run found; before 2026-12-19 the case kept it in memory only, and a
-    run resumed after its steady time recorded the resume's time instead."""
+    run resumed after its steady time recorded the time of its first step after the
+    resume instead."""
     for k in range(max(start, 2), len(t)):
         if t[k] < t_min:
             continue
