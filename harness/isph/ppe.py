@@ -34,6 +34,7 @@ from numba import njit, prange
 from scipy.sparse.linalg import LinearOperator, cg
 
 from ..operators import _sep, pair_weight
+from .jacobi_cg import jacobi_cg
 from .walls import wall_fluid_pair
 
 
@@ -261,7 +262,8 @@ def _off_null(precond, null):
 class PressureSolver:
     """CG preconditioned by one V-cycle of a pyamg hierarchy (``amg``: one of
     :data:`AMG_METHODS`, rebuilt every few steps; ``cycle``: one of
-    :data:`PPE_CYCLES`), or by the diagonal (Jacobi) below AMG_MIN unknowns."""
+    :data:`PPE_CYCLES`), or by the diagonal (Jacobi, compiled:
+    :mod:`.jacobi_cg`) below AMG_MIN unknowns."""
 
     def __init__(self, rtol=1e-8, maxiter=2000, rebuild_every=10, amg="ruge_stuben",
                  cycle="forward_backward"):
@@ -318,36 +320,42 @@ class PressureSolver:
             rhs = np.array(rhs, dtype=float)
             rhs[spread] -= rhs[null].sum() / np.count_nonzero(spread)
             a = a + sp.identity(a.shape[0], format="csr") * (1e-10 * a.diagonal().mean())
-        if a.shape[0] < AMG_MIN:
-            precond = sp.diags(1.0 / a.diagonal())
-        else:
-            if (self._ml is None or self._size != a.shape[0]
-                    or (step % self.rebuild_every == 0 and not same_matrix)):
-                self._ml = _amg_hierarchy(a, self.amg)
-                self._size = a.shape[0]
-            precond = _preconditioner(self._ml, self.cycle, a)
-        iters = [0]
-
-        def count(_):
-            iters[0] += 1
-
+        small = a.shape[0] < AMG_MIN
+        if not small and (self._ml is None or self._size != a.shape[0]
+                          or (step % self.rebuild_every == 0 and not same_matrix)):
+            self._ml = _amg_hierarchy(a, self.amg)
+            self._size = a.shape[0]
         norm_b = np.linalg.norm(rhs)
         if norm_b == 0.0:
             self.last_iterations, self.last_residual = 0, 0.0
             return np.zeros_like(rhs), True
+        if small:
+            def krylov(b, x_start, rtol, atol, null):
+                return jacobi_cg(a, b, x_start, rtol=rtol, atol=atol,
+                                 maxiter=self.maxiter, null=null)
+        else:
+            precond = _preconditioner(self._ml, self.cycle, a)
+
+            def krylov(b, x_start, rtol, atol, null):
+                iters = [0]
+
+                def count(_):
+                    iters[0] += 1
+
+                m = precond if null is None else _off_null(precond, null)
+                x, info = cg(a, b, x0=x_start, rtol=rtol, atol=atol, maxiter=self.maxiter,
+                             M=m, callback=count)
+                return x, info, iters[0]
+
         if null is None:
-            x, info = cg(a, rhs, x0=x0, rtol=self.rtol, maxiter=self.maxiter, M=precond,
-                         callback=count)
+            x, info, self.last_iterations = krylov(rhs, x0, self.rtol, 0.0, None)
         else:
             # the correction from x0, with the same stopping test |rhs - a x| <= rtol |rhs|
             x = np.array(x0, dtype=float)
             r0 = rhs - a @ x
             r0[null] -= r0[null].mean()
-            dx, info = cg(a, r0, rtol=0.0, atol=self.rtol * norm_b, maxiter=self.maxiter,
-                          M=_off_null(precond, null), callback=count)
+            dx, info, self.last_iterations = krylov(r0, None, 0.0, self.rtol * norm_b, null)
             x += dx
-        self.last_iterations = iters[0]
-        if null is not None:
             x[null] -= x[null].mean()
         self.last_residual = float(np.linalg.norm(rhs - a @ x) / norm_b)
         return x, info == 0

@@ -1,0 +1,116 @@
+"""Jacobi-preconditioned conjugate gradients in one compiled loop, for the small
+pressure systems (below :data:`harness.isph.ppe.AMG_MIN` unknowns).
+
+The recurrence is scipy's ``scipy.sparse.linalg.cg`` line for line (same
+start, same stopping test ||r|| < max(atol, rtol ||b||) checked before each
+iteration, same iteration count); only the summation order of the dot products
+and norms differs (a sequential sum here, BLAS in scipy), so the two agree to
+round-off (``tests/test_jacobi_cg.py``).
+
+Why not scipy's: at a few thousand unknowns each scipy iteration is mostly
+Python (LinearOperator dispatch, the preconditioner as a sparse diagonal
+product): profiled on the n = 40 cavity (2304 particles, 1600 unknowns, about
+80 iterations a step), the sparse products were 4.5 ms of the solve's 16.7 ms
+a step.  Above AMG_MIN the V-cycle dominates and scipy's cg is kept.
+
+``null``: a bool mask of the unknowns carrying the null vector (1 there, 0
+elsewhere), or an empty mask for none.  The preconditioned residual is then
+projected off that vector, z[null] -= mean(z[null]), as
+:func:`harness.isph.ppe._off_null` does for the AMG preconditioner.
+"""
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+
+@njit(cache=True)
+def _csr_matvec(indptr, indices, data, v, out):
+    for i in range(out.size):
+        s = 0.0
+        for k in range(indptr[i], indptr[i + 1]):
+            s += data[k] * v[indices[k]]
+        out[i] = s
+
+
+@njit(cache=True)
+def _dot(a, b):
+    s = 0.0
+    for i in range(a.size):
+        s += a[i] * b[i]
+    return s
+
+
+@njit(cache=True)
+def _cg(indptr, indices, data, b, x, inv_diag, atol, maxiter, null):
+    n = b.size
+    r = np.empty(n)
+    q = np.empty(n)
+    z = np.empty(n)
+    p = np.empty(n)
+    nonzero_start = False
+    for i in range(n):
+        if x[i] != 0.0:
+            nonzero_start = True
+            break
+    if nonzero_start:
+        _csr_matvec(indptr, indices, data, x, q)
+        for i in range(n):
+            r[i] = b[i] - q[i]
+    else:
+        r[:] = b
+    n_null = 0
+    for i in range(null.size):
+        if null[i]:
+            n_null += 1
+    rho_prev = 0.0
+    for it in range(maxiter):
+        if np.sqrt(_dot(r, r)) < atol:
+            return it, 0
+        for i in range(n):
+            z[i] = inv_diag[i] * r[i]
+        if n_null:
+            mean = 0.0
+            for i in range(n):
+                if null[i]:
+                    mean += z[i]
+            mean /= n_null
+            for i in range(n):
+                if null[i]:
+                    z[i] -= mean
+        rho = _dot(r, z)
+        if it > 0:
+            beta = rho / rho_prev
+            for i in range(n):
+                p[i] = p[i] * beta + z[i]
+        else:
+            p[:] = z
+        _csr_matvec(indptr, indices, data, p, q)
+        alpha = rho / _dot(p, q)
+        for i in range(n):
+            x[i] += alpha * p[i]
+            r[i] -= alpha * q[i]
+        rho_prev = rho
+    return maxiter, maxiter
+
+
+def jacobi_cg(a, b, x0=None, *, rtol=1e-5, atol=0.0, maxiter=None, null=None):
+    """CG for the CSR matrix ``a`` (symmetric positive definite, on the range of
+    the null vector if ``null`` is given) preconditioned by its diagonal.
+
+    Returns (x, info, iterations) with scipy's ``info``: 0 converged, maxiter
+    if not.  ``b`` = 0 gives x = 0 at once, as scipy does."""
+    b = np.ascontiguousarray(b, dtype=np.float64)
+    norm_b = float(np.linalg.norm(b))
+    if norm_b == 0.0:
+        return b.copy(), 0, 0
+    atol = max(float(atol), float(rtol) * norm_b)
+    if maxiter is None:
+        maxiter = 10 * b.size
+    x = np.zeros_like(b) if x0 is None else np.array(x0, dtype=np.float64)
+    mask = np.zeros(0, dtype=np.bool_) if null is None else np.asarray(null, dtype=np.bool_)
+    a = a.tocsr()
+    inv_diag = 1.0 / a.diagonal()
+    iterations, info = _cg(a.indptr, a.indices, np.asarray(a.data, dtype=np.float64), b, x,
+                           inv_diag, atol, int(maxiter), mask)
+    return x, int(info), int(iterations)

@@ -1,0 +1,113 @@
+"""The compiled Jacobi CG (harness.isph.jacobi_cg) is scipy's cg with the diagonal
+preconditioner, to round-off, on the PPE systems the solver hands over below
+AMG_MIN unknowns: wall-bounded (non-singular) and with the walls solved in the
+PPE (a null vector on part of the rows)."""
+import numpy as np
+import pytest
+import scipy.sparse as sp
+from scipy.sparse.linalg import LinearOperator, cg
+
+from harness.cases.cavity import CavityCase, cavity_layout
+from harness.cases.isph_common import config_for, initial_state
+from harness.isph import Solver, ppe
+from harness.isph.jacobi_cg import jacobi_cg
+from conftest import last_ppe_system
+
+
+def _cavity_system(wall_pressure, n=20, steps=20):
+    pos, vel, wall = cavity_layout(n)
+    case = CavityCase(model="VISC-01", n=n, re=100.0, wall_pressure=wall_pressure)
+    s = Solver(config_for(case, nu=0.01, u_ref=1.0), initial_state(pos, vel, wall),
+               domain=(np.zeros(2), np.ones(2)), series_every=10**9)
+    return last_ppe_system(s, steps)
+
+
+def _scipy_jacobi(a, b, x0, rtol, atol, null=None):
+    """scipy's cg with the preconditioner the solver used before the compiled loop
+    (the diagonal, projected off the null vector where there is one)."""
+    inv = 1.0 / a.diagonal()
+
+    def apply(r):
+        z = inv * r
+        if null is not None:
+            z[null] -= z[null].mean()
+        return z
+
+    count = [0]
+    m = LinearOperator(a.shape, matvec=apply, dtype=float)
+    x, info = cg(a, b, x0=x0, rtol=rtol, atol=atol, M=m,
+                 callback=lambda _: count.__setitem__(0, count[0] + 1))
+    return x, info, count[0]
+
+
+def test_equals_scipy_cg_on_a_wall_bounded_cavity_ppe():
+    """Adami's walls: the matrix is non-singular; from the solver's warm start."""
+    c = _cavity_system("adami")
+    a, rhs, x0 = c["a"], c["rhs"], c["x0"]
+    assert a.shape[0] < ppe.AMG_MIN and c["singular"] is False
+    ours, info, its = jacobi_cg(a, rhs, x0, rtol=1e-8)
+    ref, ref_info, ref_its = _scipy_jacobi(a, rhs, x0, 1e-8, 0.0)
+    assert info == ref_info == 0 and its == ref_its and its > 5
+    # the same recurrence: only the dot products' summation order differs
+    assert np.abs(ours - ref).max() <= 1e-11 * np.abs(ref).max()
+    assert np.linalg.norm(rhs - a @ ours) <= 1e-8 * np.linalg.norm(rhs)
+
+
+def test_equals_scipy_cg_with_a_null_vector_on_part_of_the_rows():
+    """Walls solved in the PPE: A 1 = 0 on the coupled rows.  PressureSolver's
+    answer (compiled loop) against the same construction on scipy's cg."""
+    c = _cavity_system("ppe", steps=30)
+    a, rhs, x0, null, absorb = c["a"], c["rhs"], c["x0"], c["singular"], c["absorb"]
+    assert isinstance(null, np.ndarray) and (~null).any() and a.shape[0] < ppe.AMG_MIN
+    solver = ppe.PressureSolver(rtol=1e-8)
+    ours, ok = solver.solve(a, rhs, x0, 0, singular=null, absorb=absorb)
+    # scipy: the same compatible, shifted system and the correction from x0
+    b = np.array(rhs)
+    b[absorb] -= b[null].sum() / absorb.sum()
+    shifted = a + sp.identity(a.shape[0], format="csr") * (1e-10 * a.diagonal().mean())
+    r0 = b - shifted @ x0
+    r0[null] -= r0[null].mean()
+    dx, info, its = _scipy_jacobi(shifted, r0, None, 0.0, 1e-8 * np.linalg.norm(b), null)
+    ref = x0 + dx
+    ref[null] -= ref[null].mean()
+    assert ok and info == 0 and solver.last_iterations == its and its > 5
+    assert np.abs(ours - ref).max() <= 1e-9 * np.abs(ref).max()
+    assert abs(ours[null].mean()) < 1e-12 * np.abs(ours).max()
+
+
+def test_stops_at_maxiter_with_scipys_info_and_returns_zero_for_a_zero_source():
+    a = sp.diags([-1.0, 2.0, -1.0], [-1, 0, 1], shape=(50, 50), format="csr")
+    b = np.random.default_rng(3).standard_normal(50)
+    x, info, its = jacobi_cg(a, b, rtol=1e-14, maxiter=4)
+    assert info == 4 and its == 4
+    y, ref_info = cg(a, b, rtol=1e-14, maxiter=4, M=sp.diags(1.0 / a.diagonal()))
+    assert ref_info == 4 and np.abs(x - y).max() <= 1e-12 * np.abs(y).max()
+    z, info, its = jacobi_cg(a, np.zeros(50), rtol=1e-8)
+    assert info == 0 and its == 0 and not z.any()
+
+
+def test_solves_a_3d_laplacian_to_the_tolerance():
+    """Not only the 2D systems: the 7-point Laplacian on 10^3 with Dirichlet walls
+    (SPD, condition ~ 50), against a direct solve."""
+    n = 10
+    t = sp.diags([-1.0, 2.0, -1.0], [-1, 0, 1], shape=(n, n))
+    eye = sp.identity(n)
+    a = (sp.kron(sp.kron(t, eye), eye) + sp.kron(sp.kron(eye, t), eye)
+         + sp.kron(sp.kron(eye, eye), t)).tocsr()
+    b = np.random.default_rng(5).standard_normal(n**3)
+    x, info, its = jacobi_cg(a, b, rtol=1e-10)
+    exact = sp.linalg.spsolve(a.tocsc(), b)
+    assert info == 0 and 10 < its < 200
+    assert np.abs(x - exact).max() <= 1e-8 * np.abs(exact).max()
+
+
+@pytest.mark.parametrize("n", [12, 20])
+def test_a_periodic_run_below_amg_min_solves_every_step_to_the_tolerance(n, ppe_solves):
+    """Taylor-Green (periodic: A 1 = 0 on every row) through the compiled loop: every
+    step's PPE iterates and meets rtol = 1e-8 (the recorded residual is the true one,
+    |rhs - A x| / |rhs|, not CG's recurrence; 1e-7 leaves room for their drift)."""
+    from harness.cases.taylor_green import TaylorGreenCase
+
+    r = TaylorGreenCase(model="VISC-03", n=n, t_end=0.05).run()
+    assert n * n < ppe.AMG_MIN and len(ppe_solves) >= r["steps"] and min(ppe_solves) > 0
+    assert r["ppe_residual_max"] <= 1e-7
