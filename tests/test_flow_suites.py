@@ -15,11 +15,17 @@ QUICK = ["taylor_green_quick", "poiseuille_quick", "couette_quick", "hydrostatic
          "cavity_quick", "cylinder_quick"]
 
 
+#: CI's two cores: a process pool of two workers, one numba thread each.  Each case
+#: is a few thousand particles, too few for numba's threads to pay (serially the
+#: tests' CPU time equals their wall time); two cases side by side do.
+JOBS = 2
+
+
 @pytest.mark.parametrize("name", QUICK)
 def test_quick_flow_suite_gates_pass(name, tmp_path):
     suite = load_suite(ROOT / "suites" / f"{name}.toml")
     store = Store(tmp_path / "store")
-    summary = run_suite(suite, store, progress=False)
+    summary = run_suite(suite, store, jobs=JOBS, progress=False)
     assert not summary.failed, summary.failed
     records = suite_records(suite, store)
     results = evaluate_suite(suite, records)

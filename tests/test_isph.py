@@ -692,7 +692,7 @@ def test_a_hierarchy_of_an_older_matrix_with_the_current_matrix_on_the_finest_le
     perturbed by a symmetric +-50 %: a stand-in for the particles having moved."""
     import pyamg
     import scipy.sparse as sp
-    from scipy.sparse.linalg import cg, eigsh
+    from scipy.sparse.linalg import cg
 
     from harness.isph.multigrid import VCycle
 
@@ -707,13 +707,13 @@ def test_a_hierarchy_of_an_older_matrix_with_the_current_matrix_on_the_finest_le
     assert abs(old - old.T).max() == 0.0 and abs(old - a).max() > 0.01 * abs(off_new).max()
     ml = pyamg.ruge_stuben_solver(old)
     fresh, stale = VCycle(ml, fine=a), VCycle(ml)
-    u, v = rng.standard_normal((2, len(rhs)))
-    assert abs(u @ (fresh @ v) - v @ (fresh @ u)) <= 1e-12 * abs(u @ (fresh @ v))
-    # positive definite: the Rayleigh quotients of random vectors, and the lowest
-    # eigenvalue found by Lanczos
-    assert min(w @ (fresh @ w) for w in rng.standard_normal((20, len(rhs)))) > 0.0
-    lowest = eigsh(fresh, k=1, which="SA", return_eigenvectors=False, tol=1e-6)[0]
-    assert lowest > 0.0
+    # the whole operator, one V-cycle per column (2500 here: a few seconds, where
+    # Lanczos for its lowest eigenvalue took 40 s): symmetric to round-off and
+    # every eigenvalue positive (measured: asymmetry 5e-16 of the largest entry,
+    # lowest eigenvalue 1.1e-4)
+    dense = fresh @ np.eye(len(rhs))
+    assert np.abs(dense - dense.T).max() <= 1e-12 * np.abs(dense).max()
+    assert np.linalg.eigvalsh(0.5 * (dense + dense.T))[0] > 0.0
     iterations = {}
     for name, m in (("fresh", fresh), ("stale", stale)):
         count = [0]
