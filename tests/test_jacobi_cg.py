@@ -22,7 +22,7 @@ def _cavity_system(wall_pressure, n=20, steps=20):
     return last_ppe_system(s, steps)
 
 
-def _scipy_jacobi(a, b, x0, rtol, atol, null=None):
+def _scipy_jacobi(a, b, x0, rtol, atol, null=None, maxiter=None):
     """scipy's cg with the preconditioner the solver used before the compiled loop
     (the diagonal, projected off the null vector where there is one)."""
     inv = 1.0 / a.diagonal()
@@ -35,7 +35,7 @@ def _scipy_jacobi(a, b, x0, rtol, atol, null=None):
 
     count = [0]
     m = LinearOperator(a.shape, matvec=apply, dtype=float)
-    x, info = cg(a, b, x0=x0, rtol=rtol, atol=atol, M=m,
+    x, info = cg(a, b, x0=x0, rtol=rtol, atol=atol, M=m, maxiter=maxiter,
                  callback=lambda _: count.__setitem__(0, count[0] + 1))
     return x, info, count[0]
 
@@ -49,7 +49,8 @@ def test_equals_scipy_cg_on_a_wall_bounded_cavity_ppe():
     ref, ref_info, ref_its = _scipy_jacobi(a, rhs, x0, 1e-8, 0.0)
     assert info == ref_info == 0 and its == ref_its and its > 5
     # the same recurrence: only the dot products' summation order differs
-    assert np.abs(ours - ref).max() <= 1e-11 * np.abs(ref).max()
+    # (measured 2e-16)
+    assert x0.any() and np.abs(ours - ref).max() <= 1e-11 * np.abs(ref).max()
     assert np.linalg.norm(rhs - a @ ours) <= 1e-8 * np.linalg.norm(rhs)
 
 
@@ -71,8 +72,44 @@ def test_equals_scipy_cg_with_a_null_vector_on_part_of_the_rows():
     ref = x0 + dx
     ref[null] -= ref[null].mean()
     assert ok and info == 0 and solver.last_iterations == its and its > 5
-    assert np.abs(ours - ref).max() <= 1e-9 * np.abs(ref).max()
-    assert abs(ours[null].mean()) < 1e-12 * np.abs(ours).max()
+    # measured 6e-12: round-off along 76 iterations of a nearly singular system
+    assert np.abs(ours - ref).max() <= 1e-10 * np.abs(ref).max()
+
+
+def test_the_null_projection_is_scipys_and_changes_the_iterates():
+    """The projection itself: on a system whose right-hand side has a part along the
+    null vector e (1 on the first block, 0 on the second), the first iterates of
+    the compiled loop with null = mask equal scipy's cg with the projected diagonal
+    preconditioner, and differ from those without the projection (so the
+    comparison can tell).  Left alone, the part along e (eigenvalue eps) is what
+    the projection keeps out of z."""
+    rng = np.random.default_rng(7)
+    m = 40
+    t = sp.diags([-1.0, 2.0, -1.0], [-1, 0, 1], shape=(m, m)).tolil()
+    t[0, 0] = t[m - 1, m - 1] = 1.0            # Neumann ends: t 1 = 0
+    t = sp.csr_matrix(t) @ sp.diags(rng.uniform(1.0, 2.0, m))
+    t = 0.5 * (t + t.T)                         # symmetric, still t 1 = 0 (columns scaled)
+    t = t - sp.diags(np.asarray(t.sum(axis=1)).ravel())
+    a = sp.block_diag([t, sp.diags([-1.0, 2.0, -1.0], [-1, 0, 1], shape=(m, m))]).tocsr()
+    a = a + sp.identity(2 * m, format="csr") * (1e-10 * a.diagonal().mean())
+    null = np.r_[np.ones(m, bool), np.zeros(m, bool)]
+    assert np.abs(a @ null.astype(float)).max() < 1e-9
+    b = rng.standard_normal(2 * m) + 3.0 * null
+    for k in (1, 3, 6):
+        ours, info, its = jacobi_cg(a, b, rtol=1e-14, maxiter=k, null=null)
+        ref, ref_info, ref_its = _scipy_jacobi(a, b, None, 1e-14, 0.0, null, maxiter=k)
+        plain, _, _ = _scipy_jacobi(a, b, None, 1e-14, 0.0, None, maxiter=k)
+        assert its == ref_its == k and info == ref_info == k
+        assert np.abs(ours - ref).max() <= 1e-12 * np.abs(ref).max()
+        assert np.abs(ours - plain).max() > 1e-3 * np.abs(plain).max()
+
+
+def test_mismatched_shapes_are_refused_not_read_out_of_bounds():
+    a = sp.identity(6, format="csr")
+    with pytest.raises(ValueError, match="do not match"):
+        jacobi_cg(a, np.ones(6), np.zeros(4))
+    with pytest.raises(ValueError, match="bool mask"):
+        jacobi_cg(a, np.ones(6), null=np.array([0, 1]))
 
 
 def test_stops_at_maxiter_with_scipys_info_and_returns_zero_for_a_zero_source():

@@ -7,14 +7,15 @@ iteration, same iteration count); only the summation order of the dot products
 and norms differs (a sequential sum here, BLAS in scipy), so the two agree to
 round-off (``tests/test_jacobi_cg.py``).
 
-Why not scipy's: at a few thousand unknowns each scipy iteration is mostly
-Python (LinearOperator dispatch, the preconditioner as a sparse diagonal
-product): profiled on the n = 40 cavity (2304 particles, 1600 unknowns, about
-80 iterations a step), the sparse products were 4.5 ms of the solve's 16.7 ms
-a step.  Above AMG_MIN the V-cycle dominates and scipy's cg is kept.
+Why not scipy's: at a few thousand unknowns each scipy iteration carries its
+Python overhead (LinearOperator dispatch, the preconditioner as a sparse
+diagonal product).  On the n = 40 cavity (2304 particles, 1600 unknowns, one
+thread) the PPE solve took 15.7 ms of a 38.7 ms step with scipy's cg and 10.8
+of 31.6 ms with this loop.  Above AMG_MIN the V-cycle dominates and scipy's cg
+is kept.
 
 ``null``: a bool mask of the unknowns carrying the null vector (1 there, 0
-elsewhere), or an empty mask for none.  The preconditioned residual is then
+elsewhere), or None.  The preconditioned residual is then
 projected off that vector, z[null] -= mean(z[null]), as
 :func:`harness.isph.ppe._off_null` does for the AMG preconditioner.
 """
@@ -41,7 +42,9 @@ def _dot(a, b):
     return s
 
 
-@njit(cache=True)
+# error_model="numpy": a breakdown (p.q = 0) gives inf / NaN and runs to maxiter,
+# as in scipy, instead of raising ZeroDivisionError
+@njit(cache=True, error_model="numpy")
 def _cg(indptr, indices, data, b, x, inv_diag, atol, maxiter, null):
     n = b.size
     r = np.empty(n)
@@ -108,8 +111,16 @@ def jacobi_cg(a, b, x0=None, *, rtol=1e-5, atol=0.0, maxiter=None, null=None):
     if maxiter is None:
         maxiter = 10 * b.size
     x = np.zeros_like(b) if x0 is None else np.array(x0, dtype=np.float64)
-    mask = np.zeros(0, dtype=np.bool_) if null is None else np.asarray(null, dtype=np.bool_)
     a = a.tocsr()
+    if a.shape != (b.size, b.size) or x.shape != b.shape:
+        # the compiled loop does no bounds checks
+        raise ValueError(f"jacobi_cg: matrix {a.shape}, b {b.shape}, x0 {x.shape} do not match")
+    if null is None:
+        mask = np.zeros(0, dtype=np.bool_)
+    else:
+        mask = np.asarray(null)
+        if mask.dtype != np.bool_ or mask.shape != b.shape:
+            raise ValueError(f"jacobi_cg: null must be a bool mask of shape {b.shape}")
     inv_diag = 1.0 / a.diagonal()
     iterations, info = _cg(a.indptr, a.indices, np.asarray(a.data, dtype=np.float64), b, x,
                            inv_diag, atol, int(maxiter), mask)

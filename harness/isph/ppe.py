@@ -202,7 +202,10 @@ def source_printed(rho, alpha, dt, density_ratio, div_u):
 #: Measured per cavity step (set-up every 10 steps included), Jacobi against
 #: Ruge-Stueben: 2.4 / 4.6 ms at 400 unknowns, 4.5 / 4.9 at 900, 7.8 / 7.9 at
 #: 1600, 20 / 13 at 3600, 42 / 22 at 6400 (smoothed aggregation, the earlier
-#: choice, lost to Jacobi up to about 8000).
+#: choice, lost to Jacobi up to about 8000).  Those Jacobi times are scipy's cg;
+#: the compiled loop (:mod:`.jacobi_cg`, since 2026-12-19) is faster, so the
+#: crossover may now lie higher: not re-measured, and kept at 2000 so that the
+#: AMG-solved systems of the committed records stay on the AMG path.
 AMG_MIN = 2000
 
 
