@@ -318,9 +318,7 @@ def test_the_cycle_projected_off_the_constant_saves_iterations_with_solved_walls
     ours = ppe.PressureSolver(rtol=1e-8)
     x, ok = ours.solve(a, rhs, x0, 0, singular=null, absorb=absorb)
     assert ok and np.abs(x[~null]).max() < 1e-12
-    b = rhs.copy()
-    b[absorb] -= b[null].sum() / absorb.sum()
-    shifted = a + sp.identity(a.shape[0], format="csr") * (1e-10 * a.diagonal().mean())
+    shifted, b = ppe.compatible_system(a, rhs, null, absorb)
     plain = [0]
     y, info = cg(shifted, b, x0=x0, rtol=1e-8, M=VCycle(ppe._amg_hierarchy(shifted,
                                                                             "ruge_stuben"),

@@ -5,7 +5,7 @@ PPE (a null vector on part of the rows)."""
 import numpy as np
 import pytest
 import scipy.sparse as sp
-from scipy.sparse.linalg import LinearOperator, cg
+from scipy.sparse.linalg import cg
 
 from harness.cases.cavity import CavityCase, cavity_layout
 from harness.cases.isph_common import config_for, initial_state
@@ -25,16 +25,10 @@ def _cavity_system(wall_pressure, n=20, steps=20):
 def _scipy_jacobi(a, b, x0, rtol, atol, null=None, maxiter=None):
     """scipy's cg with the preconditioner the solver used before the compiled loop
     (the diagonal, projected off the null vector where there is one)."""
-    inv = 1.0 / a.diagonal()
-
-    def apply(r):
-        z = inv * r
-        if null is not None:
-            z[null] -= z[null].mean()
-        return z
-
+    m = sp.diags(1.0 / a.diagonal())
+    if null is not None:
+        m = ppe._off_null(m, null)
     count = [0]
-    m = LinearOperator(a.shape, matvec=apply, dtype=float)
     x, info = cg(a, b, x0=x0, rtol=rtol, atol=atol, M=m, maxiter=maxiter,
                  callback=lambda _: count.__setitem__(0, count[0] + 1))
     return x, info, count[0]
@@ -63,9 +57,7 @@ def test_equals_scipy_cg_with_a_null_vector_on_part_of_the_rows():
     solver = ppe.PressureSolver(rtol=1e-8)
     ours, ok = solver.solve(a, rhs, x0, 0, singular=null, absorb=absorb)
     # scipy: the same compatible, shifted system and the correction from x0
-    b = np.array(rhs)
-    b[absorb] -= b[null].sum() / absorb.sum()
-    shifted = a + sp.identity(a.shape[0], format="csr") * (1e-10 * a.diagonal().mean())
+    shifted, b = ppe.compatible_system(a, rhs, null, absorb)
     r0 = b - shifted @ x0
     r0[null] -= r0[null].mean()
     dx, info, its = _scipy_jacobi(shifted, r0, None, 0.0, 1e-8 * np.linalg.norm(b), null)

@@ -262,6 +262,19 @@ def _off_null(precond, null):
     return LinearOperator(precond.shape, matvec=apply, rmatvec=apply, dtype=float)
 
 
+def compatible_system(a, rhs, null, absorb=None):
+    """(A + 1e-10 mean(diag A) I, rhs made compatible) for a singular PPE, as
+    :meth:`PressureSolver.solve` solves it: the sum of ``rhs`` over the ``null``
+    rows (a bool mask) is taken off evenly on the rows of ``absorb`` within them
+    (default all of them), and the diagonal shift keeps the AMG set-up regular."""
+    spread = null if absorb is None else null & np.asarray(absorb, dtype=bool)
+    if not spread.any():
+        raise ValueError("absorb selects none of the null rows")
+    rhs = np.array(rhs, dtype=float)
+    rhs[spread] -= rhs[null].sum() / np.count_nonzero(spread)
+    return a + sp.identity(a.shape[0], format="csr") * (1e-10 * a.diagonal().mean()), rhs
+
+
 class PressureSolver:
     """CG preconditioned by one V-cycle of a pyamg hierarchy (``amg``: one of
     :data:`AMG_METHODS`, rebuilt every few steps; ``cycle``: one of
@@ -317,12 +330,7 @@ class PressureSolver:
         elif singular:
             null = np.ones(a.shape[0], dtype=bool)
         if null is not None:
-            spread = null if absorb is None else null & np.asarray(absorb, dtype=bool)
-            if not spread.any():
-                raise ValueError("absorb selects none of the null rows")
-            rhs = np.array(rhs, dtype=float)
-            rhs[spread] -= rhs[null].sum() / np.count_nonzero(spread)
-            a = a + sp.identity(a.shape[0], format="csr") * (1e-10 * a.diagonal().mean())
+            a, rhs = compatible_system(a, rhs, null, absorb)
         small = a.shape[0] < AMG_MIN
         if not small and (self._ml is None or self._size != a.shape[0]
                           or (step % self.rebuild_every == 0 and not same_matrix)):
