@@ -143,49 +143,75 @@ def _scan(spos, rank, rows, cid, start, order, nc, reach, r2max, offset, buf, co
 
 
 @njit(cache=True)
-def _wrap_cell(c, o, n, periodic):
+def _wrap_cell(c, o, n, periodic, length):
+    """Cell c + o on an axis of n cells: (wrapped index, the image shift of the
+    particles in it), or (-1, 0) past an open end.  The shift is the whole number
+    of periods the wrap crossed, so p_i - (p_j + shift) is the minimum image for
+    every pair within reach of each other."""
     k = c + o
     if periodic:
-        return k % n
-    return k if 0 <= k < n else -1
+        w = k % n
+        return w, ((k - w) // n) * length
+    return (k, 0.0) if 0 <= k < n else (-1, 0.0)
 
 
-@njit(parallel=True, cache=True)
-def _scan_periodic(pos3, rows, cid, start, order, nc, reach, per, r2max, offset, buf,
-                   counts, count_only):
-    """As _scan, cell by cell with wrap-around and minimum-image distances."""
+@njit(cache=True, fastmath=True, error_model="numpy")
+def _scan_run(spos, order, si, px, py, pz, s0, s1, sx, sy, sz, r2max, buf, k):
+    """Candidates spos[s0:s1] (one image shift): write each, keep the close ones."""
+    for s in range(s0, s1):
+        d0 = (px - spos[s, 0]) - sx
+        d1 = (py - spos[s, 1]) - sy
+        d2 = (pz - spos[s, 2]) - sz
+        buf[k] = order[s]
+        k += (d0 * d0 + d1 * d1 + d2 * d2 < r2max) & (s != si)
+    return k
+
+
+@njit(parallel=True, cache=True, fastmath=True, error_model="numpy")
+def _scan_periodic(spos, rank, rows, cid, start, order, nc, reach, per, r2max, offset,
+                   buf, counts, count_only):
+    """As _scan, with wrap-around.  Each cell row's x-range splits where it wraps
+    into at most two contiguous runs of the cell-sorted positions, each with its
+    image shift (_wrap_cell): the minimum image comes from the cell, not from a
+    rounding per pair, and cells are visited in ascending offset order, so rows
+    list their neighbours in the order a cell-by-cell scan gives."""
     nx, ny, nz = nc[0], nc[1], nc[2]
     for t in prange(rows.size):
         i = rows[t]
+        si = rank[i]
+        px, py, pz = spos[si, 0], spos[si, 1], spos[si, 2]
         cx, cy, cz = _cell_coords(cid[i], nx, ny)
         k = 0 if count_only else offset[t]
         rz = reach if nz > 1 else 0
         for oz in range(-rz, rz + 1):
-            z = _wrap_cell(cz, oz, nz, per[2] > 0)
+            z, sz = _wrap_cell(cz, oz, nz, per[2] > 0, per[2])
             if z < 0:
                 continue
             for oy in range(-reach, reach + 1):
-                y = _wrap_cell(cy, oy, ny, per[1] > 0)
+                y, sy = _wrap_cell(cy, oy, ny, per[1] > 0, per[1])
                 if y < 0:
                     continue
-                for ox in range(-reach, reach + 1):
-                    x = _wrap_cell(cx, ox, nx, per[0] > 0)
-                    if x < 0:
-                        continue
-                    c = (z * ny + y) * nx + x
-                    for s in range(start[c], start[c + 1]):
-                        j = order[s]
+                base = (z * ny + y) * nx
+                if per[0] > 0:
+                    xk = cx - reach
+                    while xk <= cx + reach:
+                        x0, sx = _wrap_cell(xk, 0, nx, True, per[0])
+                        x1 = min(x0 + (cx + reach - xk), nx - 1)
+                        s0, s1 = start[base + x0], start[base + x1 + 1]
                         if count_only:
-                            k += 1
-                            continue
-                        r2 = 0.0
-                        for a in range(3):
-                            d = pos3[i, a] - pos3[j, a]
-                            if per[a] > 0:
-                                d -= per[a] * np.floor(d / per[a] + 0.5)
-                            r2 += d * d
-                        buf[k] = j
-                        k += (r2 < r2max) & (j != i)
+                            k += s1 - s0
+                        else:
+                            k = _scan_run(spos, order, si, px, py, pz, s0, s1, sx, sy, sz,
+                                          r2max, buf, k)
+                        xk += x1 - x0 + 1
+                else:
+                    s0 = start[base + max(cx - reach, 0)]
+                    s1 = start[base + min(cx + reach, nx - 1) + 1]
+                    if count_only:
+                        k += s1 - s0
+                    else:
+                        k = _scan_run(spos, order, si, px, py, pz, s0, s1, 0.0, sy, sz,
+                                      r2max, buf, k)
         counts[t] = k if count_only else k - offset[t]
 
 
@@ -281,15 +307,18 @@ def _find_periodic(pos3, rows, radius, per, dim, indptr):
             nc[a] = max(int(np.floor(per[a] / (radius / REACH))), 2 * REACH + 1)
             cellv[a] = per[a] / nc[a]
     cid, start, order = _bin(pos3, lo, cellv, nc)
+    spos = pos3[order]
+    rank = np.empty(n, dtype=np.int64)
+    rank[order] = np.arange(n)
     cand = np.empty(rows.size, dtype=np.int64)
     dummy = np.empty(0, dtype=np.int32)
-    _scan_periodic(pos3, rows, cid, start, order, nc, REACH, per, radius * radius,
+    _scan_periodic(spos, rank, rows, cid, start, order, nc, REACH, per, radius * radius,
                    cand, dummy, cand, True)
     offset = np.zeros(rows.size, dtype=np.int64)
     np.cumsum(cand[:-1], out=offset[1:])
     buf = np.empty(int(cand.sum()), dtype=np.int32)
     counts = np.empty(rows.size, dtype=np.int64)
-    _scan_periodic(pos3, rows, cid, start, order, nc, REACH, per, radius * radius,
+    _scan_periodic(spos, rank, rows, cid, start, order, nc, REACH, per, radius * radius,
                    offset, buf, counts, False)
     indptr[rows + 1] = counts
     np.cumsum(indptr, out=indptr)

@@ -79,6 +79,22 @@ def test_periodic_pairs_match_minimum_image_brute_force(dim, period):
     assert np.array_equal(nb.period, period)
 
 
+@pytest.mark.parametrize("dim", [2, 3])
+@pytest.mark.parametrize("cells", [5, 6, 7])
+def test_periodic_pairs_in_boxes_of_few_cells(dim, cells):
+    """Boxes of 5 (the fewest allowed: period = 2.5 radius), 6 and 7 cells per axis:
+    every row's cell range wraps on at least one side, so the scan's split into runs
+    with their image shifts is exercised everywhere, and no cell is visited twice."""
+    rng = np.random.default_rng(cells)
+    radius = 0.2
+    period = (cells * radius / 2,) * dim     # REACH = 2 cells per radius
+    pos = rng.random((400 if dim == 2 else 600, dim)) * period[0]
+    pos[:4] = 0.0
+    pos[4:8, 0] = period[0] * (1 - 1e-12)
+    nb = find_neighbours(pos, radius, period=period)
+    assert pairs_of(nb) == brute_force_pairs(pos, radius, period)
+
+
 def test_periodic_wraps_coordinates_outside_the_box():
     rng = np.random.default_rng(2)
     pos = rng.random((300, 2))
