@@ -487,8 +487,12 @@ def _prepare(pos, values, volume, h, kernel, eta, neighbours, targets):
                          f"match pos, got {vals.shape}")
     scalar = vals.ndim == 1
     vals = np.ascontiguousarray(vals.reshape(n, 1) if scalar else vals)
-    vol = np.broadcast_to(np.asarray(volume, dtype=np.float64), (n,))
-    vol = np.ascontiguousarray(vol)
+    vol = np.asarray(volume, dtype=np.float64)
+    if vol.shape != (n,) or not vol.flags.writeable or not vol.flags.c_contiguous:
+        # always a writable C array: numba compiles a loop once per argument type,
+        # and a read-only one (np.broadcast_to's view) is another type (about 12 s
+        # of compile per loop and type)
+        vol = np.array(np.broadcast_to(vol, (n,)), dtype=np.float64)
     h = float(h)
     if not h > 0:
         raise ValueError(f"smoothing length h must be positive, got {h}")
