@@ -142,22 +142,66 @@ def _mls_linear(allpos, vals, fluid, vol, kc, n_part, indptr, indices, per, out)
             for c in range(k):
                 out[t, c] = np.nan
             continue
-        # scale-free test: det of D M D with D = diag(M)^(-1/2), which lies in [0, 1]
+        # scale-free test: det of N = D M D with D = diag(M)^(-1/2), which lies in
+        # [0, 1]; the fit solves N (D^-1 x) = D rhs with N's Cholesky factor
         scale = np.empty(d + 1)
         scale[0] = 1.0 / np.sqrt(sw)
         for a in range(1, d + 1):
             scale[a] = 1.0 / np.sqrt(mat[a, a]) if mat[a, a] > 0.0 else 0.0
-        norm = mat.copy()
         for a in range(d + 1):
             for b in range(d + 1):
-                norm[a, b] *= scale[a] * scale[b]
-        if np.linalg.det(norm) < DEGENERATE:
+                mat[a, b] *= scale[a] * scale[b]
             for c in range(k):
-                out[t, c] = rhs[0, c] / sw
+                rhs[a, c] *= scale[a]
+        low = np.zeros((d + 1, d + 1))
+        if _cholesky(mat, low) < DEGENERATE:
+            for c in range(k):
+                out[t, c] = rhs[0, c] / (scale[0] * sw)   # the Shepard mean
             continue
-        sol = np.linalg.solve(mat, rhs)
+        _cholesky_solve(low, rhs)
         for c in range(k):
-            out[t, c] = sol[0, c]
+            out[t, c] = scale[0] * rhs[0, c]
+
+
+@njit(cache=True)
+def _cholesky(a, low):
+    """Lower Cholesky factor of the symmetric matrix ``a`` into ``low``; returns
+    det(a), or 0 where a is not positive definite (no factor then).  Written out,
+    not np.linalg: the matrices are 3 x 3 or 4 x 4, and numba's LAPACK bindings
+    cost 25 s of compile and an allocation per call."""
+    n = a.shape[0]
+    det = 1.0
+    for j in range(n):
+        s = a[j, j]
+        for m in range(j):
+            s -= low[j, m] * low[j, m]
+        if not s > 0.0:
+            return 0.0
+        low[j, j] = np.sqrt(s)
+        det *= s
+        for i in range(j + 1, n):
+            s = a[i, j]
+            for m in range(j):
+                s -= low[i, m] * low[j, m]
+            low[i, j] = s / low[j, j]
+    return det
+
+
+@njit(cache=True)
+def _cholesky_solve(low, b):
+    """Solve (low low^T) x = b in place, column by column of b."""
+    n = low.shape[0]
+    for c in range(b.shape[1]):
+        for i in range(n):
+            s = b[i, c]
+            for m in range(i):
+                s -= low[i, m] * b[m, c]
+            b[i, c] = s / low[i, i]
+        for i in range(n - 1, -1, -1):
+            s = b[i, c]
+            for m in range(i + 1, n):
+                s -= low[m, i] * b[m, c]
+            b[i, c] = s / low[i, i]
 
 
 def mls_at(pos, values, fluid, points, volume, h, kc, kernel="cubic", period=None):
