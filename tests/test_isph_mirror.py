@@ -229,3 +229,20 @@ def test_cases_check_the_new_fields():
     with pytest.raises(CaseError, match="divergence"):
         CouetteCase(model="VISC-03", n=20, divergence="exact")
     TaylorGreenCase(model="VISC-03", n=20, divergence="corrected")   # meaningful: the PPE
+
+
+def test_the_written_out_cholesky_matches_numpy_and_refuses_a_singular_matrix():
+    """The MLS fit's 3 x 3 / 4 x 4 solve: det and solution as numpy's on random SPD
+    matrices; a rank-deficient one (collinear neighbours) gives det 0, no factor."""
+    rng = np.random.default_rng(5)
+    for n in (3, 4):
+        g = rng.standard_normal((n, n))
+        a = g @ g.T + 0.1 * np.eye(n)
+        b = rng.standard_normal((n, 2))
+        low = np.zeros((n, n))
+        assert np.isclose(mirror._cholesky(a, low), np.linalg.det(a), rtol=1e-12)
+        x = b.copy()
+        mirror._cholesky_solve(low, x)
+        assert np.allclose(x, np.linalg.solve(a, b), rtol=1e-12, atol=1e-14)
+        v = rng.standard_normal((n, n - 1))
+        assert mirror._cholesky(v @ v.T, np.zeros((n, n))) < 1e-12
