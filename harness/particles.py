@@ -2,7 +2,6 @@
 from __future__ import annotations
 
 import numpy as np
-from scipy.stats import qmc
 
 
 def lattice(n, dim=2, pad=0, lo=0.0, hi=1.0):
@@ -46,6 +45,10 @@ def perturb(pos, dx, amplitude, seed, generator="halton"):
     if amplitude == 0:
         return pos.copy()
     if generator == "halton":
+        # imported here: scipy.stats takes 2 s to import, and every solver process
+        # (each pool worker) imports this module
+        from scipy.stats import qmc
+
         rn = qmc.Halton(d=pos.shape[1], scramble=True, seed=seed).random(pos.shape[0])
     else:
         rn = np.random.default_rng(seed).random(pos.shape)
