@@ -155,7 +155,9 @@ def _wrap_cell(c, o, n, periodic, length):
     return (k, 0.0) if 0 <= k < n else (-1, 0.0)
 
 
-@njit(cache=True, fastmath=True, error_model="numpy")
+# no fastmath here: reassociating (p_i - p_j) - shift differs between i -> j and
+# j -> i, and a pair at exactly the radius (lattices) was then listed one way only
+@njit(cache=True, error_model="numpy")
 def _scan_run(spos, order, si, px, py, pz, s0, s1, sx, sy, sz, r2max, buf, k):
     """Candidates spos[s0:s1] (one image shift): write each, keep the close ones."""
     for s in range(s0, s1):
@@ -167,7 +169,7 @@ def _scan_run(spos, order, si, px, py, pz, s0, s1, sx, sy, sz, r2max, buf, k):
     return k
 
 
-@njit(parallel=True, cache=True, fastmath=True, error_model="numpy")
+@njit(parallel=True, cache=True, error_model="numpy")
 def _scan_periodic(spos, rank, rows, cid, start, order, nc, reach, per, r2max, offset,
                    buf, counts, count_only):
     """As _scan, with wrap-around.  Each cell row's x-range splits where it wraps

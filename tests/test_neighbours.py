@@ -91,8 +91,28 @@ def test_periodic_pairs_in_boxes_of_few_cells(dim, cells):
     pos = rng.random((400 if dim == 2 else 600, dim)) * period[0]
     pos[:4] = 0.0
     pos[4:8, 0] = period[0] * (1 - 1e-12)
+    pos[8:12, 0] = -1e-17                    # np.mod gives exactly the period
     nb = find_neighbours(pos, radius, period=period)
-    assert pairs_of(nb) == brute_force_pairs(pos, radius, period)
+    want = brute_force_pairs(pos, radius, period)
+    assert pairs_of(nb) == want
+    assert nb.n_pairs == len(want)           # and no pair listed twice
+
+
+@pytest.mark.parametrize("dim,side,reach", [(2, 10, 3.0), (2, 40, 2.0), (2, 20, 5 ** 0.5),
+                                            (3, 10, 3.0)])
+def test_periodic_lattice_pairs_at_exactly_the_radius_are_listed_both_ways(dim, side,
+                                                                            reach):
+    """On a lattice many pairs lie at exactly the radius, where the rounding of the
+    separation decides.  The periodic scan must round it the same way for i -> j and
+    j -> i (found by review: with fastmath's reassociation it listed such pairs one
+    way only, 80 of them on the 40^2 lattice) and as the brute force does."""
+    dx = 1.0 / side
+    g = (np.arange(side) + 0.5) * dx
+    pos = np.stack(np.meshgrid(*[g] * dim, indexing="ij"), -1).reshape(-1, dim)
+    for period in ((1.0,) * dim, (1.0,) + (0.0,) * (dim - 1)):
+        pairs = pairs_of(find_neighbours(pos, reach * dx, period=period))
+        assert all((j, i) in pairs for i, j in pairs)
+        assert pairs == brute_force_pairs(pos, reach * dx, period)
 
 
 def test_periodic_wraps_coordinates_outside_the_box():

@@ -386,24 +386,17 @@ def test_every_form_of_the_volume_reaches_the_loops_as_one_type():
     """A scalar, a writable array, np.broadcast_to's read-only view and a strided
     slice are the same volume to the caller, and must be one argument type to numba:
     each further type is another compile of every pair loop (about 12 s each on the
-    CI machine), paid again in every fresh clone."""
+    CI machine), paid again in every fresh clone.  The type is checked where the
+    loops get it (_prepare), not by counting compiled signatures, which earlier
+    tests in the same process may already have added."""
+    import numba
+
     pos, _, dx, h = make_lattice(8, amplitude=0.3)
     n = len(pos)
     forms = [dx * dx, np.full(n, dx * dx), np.broadcast_to(np.float64(dx * dx), (n,)),
              np.full(2 * n, dx * dx)[::2]]
-    loops = [op.get_model(m).loop for m in op.ALL_MODELS] + [op._interpolate, op._divergence]
-
-    def run(vol):
-        for m in op.ALL_MODELS:
-            op.laplacian(m, pos, pos[:, 0], vol, h)
-        op.interpolate(pos, pos[:, 0], vol, h)
-        op.divergence(pos, pos, vol, h)
-
-    run(forms[0])
-    before = [len(loop.signatures) for loop in loops]
-    results = []
-    for vol in forms[1:]:
-        run(vol)
-        results.append(op.laplacian("VISC-03", pos, pos[:, 0], vol, h))
-    assert [len(loop.signatures) for loop in loops] == before
+    types = {numba.typeof(op._prepare(pos, pos[:, 0], vol, h, "cubic", None, None,
+                                      None)[3]) for vol in forms}
+    assert types == {numba.typeof(np.zeros(n))}
+    results = [op.laplacian("VISC-03", pos, pos[:, 0], vol, h) for vol in forms]
     assert all(np.array_equal(results[0], r) for r in results[1:])
