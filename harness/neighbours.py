@@ -194,26 +194,20 @@ def _scan_periodic(spos, rank, rows, cid, start, order, nc, reach, per, r2max, o
                 if y < 0:
                     continue
                 base = (z * ny + y) * nx
-                if per[0] > 0:
-                    xk = cx - reach
-                    while xk <= cx + reach:
-                        x0, sx = _wrap_cell(xk, 0, nx, True, per[0])
-                        x1 = min(x0 + (cx + reach - xk), nx - 1)
-                        s0, s1 = start[base + x0], start[base + x1 + 1]
-                        if count_only:
-                            k += s1 - s0
-                        else:
-                            k = _scan_run(spos, order, si, px, py, pz, s0, s1, sx, sy, sz,
-                                          r2max, buf, k)
-                        xk += x1 - x0 + 1
-                else:
-                    s0 = start[base + max(cx - reach, 0)]
-                    s1 = start[base + min(cx + reach, nx - 1) + 1]
+                # an open x axis is one run, clipped to the box
+                xk, xend = cx - reach, cx + reach
+                if per[0] == 0:
+                    xk, xend = max(xk, 0), min(xend, nx - 1)
+                while xk <= xend:
+                    x0, sx = _wrap_cell(xk, 0, nx, per[0] > 0, per[0])
+                    x1 = min(x0 + (xend - xk), nx - 1)
+                    s0, s1 = start[base + x0], start[base + x1 + 1]
                     if count_only:
                         k += s1 - s0
                     else:
-                        k = _scan_run(spos, order, si, px, py, pz, s0, s1, 0.0, sy, sz,
+                        k = _scan_run(spos, order, si, px, py, pz, s0, s1, sx, sy, sz,
                                       r2max, buf, k)
+                    xk += x1 - x0 + 1
         counts[t] = k if count_only else k - offset[t]
 
 
@@ -225,6 +219,13 @@ def _compact(rows, offset, buf, indptr, indices):
         for p in range(indptr[i], indptr[i + 1]):
             indices[p] = buf[src]
             src += 1
+
+
+def _cell_sorted(pos3, order):
+    """The positions in cell order and each particle's place in it."""
+    rank = np.empty(len(order), dtype=np.int64)
+    rank[order] = np.arange(len(order))
+    return pos3[order], rank
 
 
 def find_neighbours(pos, radius, targets=None, period=None) -> Neighbours:
@@ -262,9 +263,7 @@ def find_neighbours(pos, radius, targets=None, period=None) -> Neighbours:
     lo, hi = _bounds(pos3)
     nc = (np.floor((hi - lo) / cell).astype(np.int64) + 1)
     cid, start, order = _bin(pos3, lo, np.full(3, cell), nc)
-    spos = pos3[order]
-    rank = np.empty(n, dtype=np.int64)
-    rank[order] = np.arange(n)
+    spos, rank = _cell_sorted(pos3, order)
     cand = np.empty(rows.size, dtype=np.int64)
     _candidates(rows, cid, start, nc, REACH, cand)
     offset = np.zeros(rows.size, dtype=np.int64)
@@ -309,9 +308,7 @@ def _find_periodic(pos3, rows, radius, per, dim, indptr):
             nc[a] = max(int(np.floor(per[a] / (radius / REACH))), 2 * REACH + 1)
             cellv[a] = per[a] / nc[a]
     cid, start, order = _bin(pos3, lo, cellv, nc)
-    spos = pos3[order]
-    rank = np.empty(n, dtype=np.int64)
-    rank[order] = np.arange(n)
+    spos, rank = _cell_sorted(pos3, order)
     cand = np.empty(rows.size, dtype=np.int64)
     dummy = np.empty(0, dtype=np.int32)
     _scan_periodic(spos, rank, rows, cid, start, order, nc, REACH, per, radius * radius,
