@@ -154,7 +154,7 @@ def test_fickian_shift_per_unit_time_grows_with_n_in_units_of_dx():
     h |grad C| depends on the layout's shape only.  Rows sliding past each other
     (every other row offset by 0.3 dx, as in Couette) at n and 2n therefore move
     the same distance per unit time, twice as many dx at 2n: the shift's disorder
-    per unit flow time grows with resolution (README, Couette)."""
+    per unit flow time grows with resolution (docs/verification-flows.md, Couette)."""
     moved = {}
     for n in (20, 40):
         dx = 1.0 / n

@@ -39,7 +39,7 @@ def test_the_initial_reference_makes_the_start_disorder_the_target():
     lattice's rho_0 the density term evens the spread out (measured 2.8 % -> 1.8 %
     in 40 steps), through the velocities it drives. That pull of the initial
     reference towards the start is most of the rise of Taylor-Green's L1 error from
-    a disordered start at 150^2 (README)."""
+    a disordered start at 150^2 (docs/verification-flows.md)."""
     before, after, speed = disordered_rest("initial")
     assert before > 0.02
     assert speed == 0.0 and after == pytest.approx(before, rel=1e-12)

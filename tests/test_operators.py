@@ -359,7 +359,7 @@ def _taylor_green_mode_scale(model, n, amplitude=0.0, seed=1):
 
 
 def test_visc01_keeps_its_lattice_sum_excess_on_the_taylor_green_mode():
-    """Why VISC-01's Taylor-Green errors on the lattice level off (README, Taylor-Green).
+    """Why VISC-01's Taylor-Green errors on the lattice level off (docs/verification-flows.md).
 
     On the lattice at h = 1.3 dx VISC-01's viscous term of the Taylor-Green mode is
     too strong by the lattice-sum error, and that does not fall with n: measured

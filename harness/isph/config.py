@@ -73,7 +73,7 @@ class SolverConfig:
     a moving flow its sources do not sum to zero (Eq. 4's difference form is not
     conservative: 8-10 % of the right-hand side in a cavity at n = 50); the
     excess is spread over the fluid rows, so the wall rows keep their condition
-    (:meth:`.ppe.PressureSolver.solve`, ``absorb``; README).
+    (:meth:`.ppe.PressureSolver.solve`, ``absorb``; docs/solver.md).
     ``wall_pressure_sweeps``: extra PPE solves per step, each with the wall
     pressures extrapolated (Adami) from the solve before it; 0 (the default)
     leaves them one solve behind.  With

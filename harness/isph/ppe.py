@@ -223,7 +223,7 @@ AMG_METHODS = ("ruge_stuben", "smoothed_aggregation")
 #: rebuilds); "pyamg_symmetric", pyamg's own
 #: ``aspreconditioner`` with a symmetric sweep on each side, the cycle of every
 #: record before 2026-12-15.  Measured on 24 systems captured from the dx = 0.005
-#: cylinder campaign (see the README's Speed section).
+#: cylinder campaign (docs/speed.md).
 PPE_CYCLES = ("forward_backward", "pyamg_symmetric")
 
 

@@ -38,7 +38,7 @@ class TimeISPHStepDeveloped:
     the state on, and ``setup`` takes one more untimed step, so that the timed one
     neither builds a fresh hierarchy nor JIT-compiles.  After 100 steps a step needs
     about 19 CG iterations against about 25 at t = 4.9 in the campaign, so this still
-    understates it (README, "ISPH step").
+    understates it (docs/speed.md).
     """
 
     params = [100, 200]
