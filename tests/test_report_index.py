@@ -124,3 +124,22 @@ def test_cli_report_all_exit_0_when_every_page_builds(built, capsys):
     assert "PASS     passing" in capsys.readouterr().out
     page = (tmp / "r3" / "index.html").read_text()
     assert json.dumps("passing")[1:-1] in page
+
+
+def test_index_ranks_the_models_of_each_block_from_the_records(built):
+    tmp, result, page = built
+    by = {e.name: e for e in result.suites}
+    # the disordered layout's amplitude varies with it, so the blocks name both
+    rows = {r["block"].split(",")[0]: r for r in by["tiny"].ranking.to_dict("records")}
+    assert sorted(rows) == ["layout = disordered", "layout = uniform"]
+    records = Store(tmp / "results").records("tiny")
+    for layout in ("uniform", "disordered"):
+        at = sorted((r["err_eq21"], r["model"]) for r in records
+                    if r["layout"] == layout and r["n"] == 20)
+        row = rows[f"layout = {layout}"]
+        assert row["n"] == 20
+        assert row["ranking"] == " < ".join(f"{m} {e:.2e}" for e, m in at)
+        assert row["best"].startswith(at[0][1])
+    text = _html.unescape(page)
+    assert "Which model is best where" in text and 'href="#ranking"' in page
+    assert rows["layout = disordered"]["ranking"] in text

@@ -35,6 +35,7 @@ else:  # pragma: no cover
 from jinja2 import Environment, FileSystemLoader, select_autoescape
 
 from .common import TEMPLATES, gates_section, table_html
+from .ranking import TIE, rank_blocks
 
 PACKAGES = ("numpy", "numba", "scipy", "pandas", "matplotlib", "jinja2", "tqdm",
             "dask", "distributed", "asv", "foamlib")
@@ -58,6 +59,7 @@ class SuiteEntry:
     page: str = ""          # relative link to the suite's page ("" if none)
     figures: list = field(default_factory=list)
     problem: str = ""       # why the page or the gates are missing
+    ranking: object = None  # pandas DataFrame of :func:`.ranking.rank_blocks`, or None
 
     @property
     def result(self) -> str:
@@ -158,6 +160,10 @@ def _build_suite(name: str, store, reports_dir: Path, files: list[Path]) -> Suit
     if not records:
         notes.append("no records of the suite's current cases in the store")
     else:
+        try:
+            entry.ranking = rank_blocks(records, entry.kind)
+        except Exception as exc:  # as for the gates: a finding on the page, not a crash
+            notes.append(f"models not ranked: {type(exc).__name__}: {exc}")
         out = reports_dir / name
         try:
             html = build_report(meta, records, entry.gates, out)
@@ -266,6 +272,25 @@ def _summary_table(entries: list[SuiteEntry]) -> str:
     return table_html(df, fixed=["wall time, s"], digits=1, index=False, row_styles=style)
 
 
+def _ranking_table(entries: list[SuiteEntry]) -> str:
+    """Every suite's blocks ranked (:func:`.ranking.rank_blocks`), one table."""
+    import pandas as pd
+
+    parts = [e.ranking.assign(suite=e.name) for e in entries
+             if e.ranking is not None and not e.ranking.empty]
+    if not parts:
+        return ""
+    df = pd.concat(parts, ignore_index=True)
+    df = df[["suite"] + [c for c in df.columns if c != "suite"]]
+
+    def style(row):
+        return ["text-align:left; font-family:inherit" if c in ("suite", "block", "metric",
+                                                                  "best", "ranking") else ""
+                for c in row.index]
+
+    return table_html(df, index=False, row_styles=style)
+
+
 def build_index(store_root, reports_dir, suites_dir="suites") -> IndexResult:
     """Build every suite's page and ``reports_dir/index.html``; return what was built."""
     from ..compare import store_suites
@@ -294,6 +319,8 @@ def build_index(store_root, reports_dir, suites_dir="suites") -> IndexResult:
         entries=entries,
         sections=sections,
         summary_html=_summary_table(entries) if entries else "",
+        ranking_html=_ranking_table(entries),
+        tie=f"{TIE:.0%}",
         verdict=(f"{n_pass} suite(s) pass every gate, {n_fail} fail at least one, "
                  f"{len(entries) - n_pass - n_fail} have no gates."),
         provenance=provenance_rows(entries, records),

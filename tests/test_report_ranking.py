@@ -1,0 +1,83 @@
+"""The index's "which model is best where" table (harness.report.ranking)."""
+import pytest
+
+from harness.report.ranking import TIE, primary_metric, rank_blocks
+
+
+def _rec(model, n, err, **fields):
+    return {"kind": "patch", "status": "ok", "model": model, "n": n, "err_eq21": err,
+            "layout": "uniform", "kernel": "cubic", "time_operator_s": 1e-3, **fields}
+
+
+def test_ranks_at_the_finest_resolution_where_the_most_models_have_a_result():
+    # VISC-04 has no n = 40 result: ranking there would leave it out, so n = 20 is used
+    recs = [_rec(m, n, e) for m, n, e in [
+        ("VISC-01", 10, 4e-2), ("VISC-01", 20, 2e-2), ("VISC-01", 40, 1e-2),
+        ("VISC-03", 10, 4e-3), ("VISC-03", 20, 1e-3), ("VISC-03", 40, 2.5e-4),
+        ("VISC-04", 10, 8e-3), ("VISC-04", 20, 5e-3)]]
+    (row,) = rank_blocks(recs).to_dict("records")
+    assert row["n"] == 20
+    assert row["best"] == "VISC-03"
+    assert row["ranking"] == "VISC-03 1.00e-03 < VISC-04 5.00e-03 < VISC-01 2.00e-02"
+    # VISC-03's error falls 4x per halving of dx: order 2 over its n = 10-40
+    assert row["order in dx (best)"] == "VISC-03 2.00 (n 10-40)"
+
+
+@pytest.mark.parametrize("second, tied", [(1.0 + 0.9 * TIE, True), (1.0 + 1.1 * TIE, False)])
+def test_models_within_the_tie_are_both_best(second, tied):
+    recs = [_rec("VISC-01", 10, 2e-2), _rec("VISC-01", 20, second * 1e-2),
+            _rec("VISC-03", 10, 2e-2), _rec("VISC-03", 20, 1e-2)]
+    (row,) = rank_blocks(recs).to_dict("records")
+    assert row["best"] == ("VISC-03 ≈ VISC-01 (tied)" if tied else "VISC-03")
+    assert row["order in dx (best)"].count("(n 10-20)") == (2 if tied else 1)
+
+
+def test_one_row_per_block_and_a_block_of_one_model_is_not_ranked():
+    recs = ([_rec(m, 10, e, layout="disordered") for m, e in [("VISC-01", 2.0),
+                                                              ("VISC-03", 0.02)]]
+            + [_rec(m, 10, e) for m, e in [("VISC-01", 1e-2), ("VISC-03", 4e-4)]]
+            + [_rec("VISC-03", 10, 5e-3, layout="uniform", kernel="quintic")])
+    rows = rank_blocks(recs).to_dict("records")
+    # the quintic block holds one model; the other two blocks name both varied fields
+    assert [(r["block"], r["best"]) for r in rows] == [
+        ("layout = disordered, kernel = cubic", "VISC-03"),
+        ("layout = uniform, kernel = cubic", "VISC-03")]
+
+
+def test_an_ensemble_is_ranked_by_each_models_median_over_its_seeds():
+    # VISC-01's seeds straddle VISC-03's value; its median (3.0) is above it
+    recs = ([_rec("VISC-01", 10, e, seed=s) for s, e in [(1, 1.0), (2, 3.0), (3, 5.0)]]
+            + [_rec("VISC-03", 10, e, seed=s) for s, e in [(1, 2.0), (2, 2.1), (3, 9.0)]])
+    (row,) = rank_blocks(recs).to_dict("records")
+    assert row["block"] == "all cases"
+    assert row["ranking"] == "VISC-03 2.10e+00 < VISC-01 3.00e+00"
+
+
+def test_failed_cases_are_left_out_and_nothing_to_rank_gives_an_empty_table():
+    recs = [_rec("VISC-01", 10, 1e-2), {**_rec("VISC-03", 10, 1e-4), "status": "failed"}]
+    assert rank_blocks(recs).empty
+    assert rank_blocks([]).empty
+
+
+def test_cost_is_the_patch_tests_operator_time_and_is_left_out_for_the_flows():
+    recs = [_rec("VISC-01", 10, 1e-2, time_operator_s=1e-3),
+            _rec("VISC-03", 10, 1e-4, time_operator_s=2.5e-3)]
+    (row,) = rank_blocks(recs).to_dict("records")
+    assert row["cost (best / cheapest)"] == "2.50 (time per evaluation)"
+    flows = [{"kind": "taylor_green", "status": "ok", "model": m, "n": 50,
+              "decay_rate_error": e, "time_per_step_s": t}
+             for m, e, t in [("VISC-01", 0.007, 1.0), ("VISC-03", 0.0075, 0.3)]]
+    (row,) = rank_blocks(flows).to_dict("records")
+    assert row["best"] == "VISC-01 ≈ VISC-03 (tied)" and row["cost (best / cheapest)"] == "–"
+
+
+def test_each_kind_is_ranked_by_its_reports_primary_error():
+    assert primary_metric("patch", [])[0] == "err_eq21"
+    assert primary_metric("taylor_green", [])[0] == "decay_rate_error"
+    assert primary_metric("poiseuille", [])[0] == "err_rel_l2_steady"
+    assert primary_metric("couette", [])[0] == "err_rel_l2_steady"
+    assert primary_metric("hydrostatic", [])[0] == "pressure_error_max"
+    # Ghia has no cylinder: with it the cavity is ranked against OpenFOAM
+    assert primary_metric("cavity", [{"cylinder": False}])[0] == "err_u_min"
+    assert primary_metric("cavity", [{"cylinder": True}])[0] == "err_u_min_of"
+    assert primary_metric("openfoam", []) is None
