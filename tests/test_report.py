@@ -253,8 +253,8 @@ def test_a_setting_fixed_at_each_resolution_is_part_of_the_series_not_a_variant(
 
     suites = Path(__file__).resolve().parent.parent / "suites"
     cyl = _defined_cases({"path": str(suites / "cylinder.toml")}, None)
-    # 20 campaign cases and 6 with the walls solved in the PPE, beside them at three n
-    assert len(cyl) == 26 and _fixed_per_n(cyl, "wall_pressure_sweeps")
+    # 20 campaign cases and 8 with the walls solved in the PPE, beside them at four n
+    assert len(cyl) == 28 and _fixed_per_n(cyl, "wall_pressure_sweeps")
     assert not _fixed_per_n(cyl, "wall_pressure")
     re100 = _defined_cases({"path": str(suites / "cavity_re100.toml")}, None)
     assert not _fixed_per_n(re100, "wall_ghost")
