@@ -81,3 +81,19 @@ def test_each_kind_is_ranked_by_its_reports_primary_error():
     assert primary_metric("cavity", [{"cylinder": False}])[0] == "err_u_min"
     assert primary_metric("cavity", [{"cylinder": True}])[0] == "err_u_min_of"
     assert primary_metric("openfoam", []) is None
+
+
+def test_a_setting_with_one_value_per_resolution_belongs_to_the_series():
+    # as the cylinder campaign's wall-pressure sweep at dx = 0.005 only: one block
+    # ranked at the finest n, with the order over the whole series
+    series = [_rec(m, n, e, eta_factor=0.02 if n == 40 else 0.01)
+              for m, k in [("VISC-01", 1.0), ("VISC-03", 0.1)]
+              for n, e in [(10, 4e-2 * k), (20, 1e-2 * k), (40, 2.5e-3 * k)]]
+    (row,) = rank_blocks(series).to_dict("records")
+    assert (row["block"], row["n"]) == ("all cases", 40)
+    assert row["order in dx (best)"] == "VISC-03 2.00 (n 10-40)"
+    # beside the default at the same n it is a variant: a block of its own
+    beside = series + [_rec(m, 20, e, eta_factor=0.02) for m, e in [("VISC-01", 1e-2),
+                                                                     ("VISC-03", 5e-4)]]
+    assert [r["block"] for r in rank_blocks(beside).to_dict("records")] == [
+        "eta_factor = 0.01", "eta_factor = 0.02"]

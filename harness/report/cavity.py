@@ -30,6 +30,7 @@ from .. import analysis as A  # noqa: E402
 from .common import (  # noqa: E402
     clear_figures, ensemble_keys, figure_block, finest_each, fmt_param, orders_block,
     rank_n, slug, spread_table, table_html, varied_params, where_finest, write_page)
+from .common import fixed_per_n as _fixed_per_n  # noqa: E402
 from .figures import _models, model_style  # noqa: E402
 
 GHIA_METRICS = [("err_u_min", "Err = |u_min - u_min,Ghia|"),
@@ -517,11 +518,6 @@ def _defined_cases(suite, df):
     except (OSError, SuiteError):
         return df
     return pd.DataFrame([case_fields(c) for c in cases]) if cases else df
-
-
-def _fixed_per_n(df, column) -> bool:
-    """True when every resolution's records share one value of ``column``."""
-    return bool((df.groupby("n")[column].agg(lambda v: v.map(repr).nunique()) == 1).all())
 
 
 def _series_note(g, columns) -> str:

@@ -168,6 +168,13 @@ def varied_params(df):
             and df[c].map(repr).nunique() > 1]
 
 
+def fixed_per_n(df, column) -> bool:
+    """True when every resolution's records share one value of ``column``: a setting
+    of the resolution series (the cylinder campaign's wall-pressure sweep at
+    dx = 0.005 only), not a variant to compare at one n."""
+    return bool((df.groupby("n")[column].agg(lambda v: v.map(repr).nunique()) == 1).all())
+
+
 def ensemble_keys(df):
     """With ``seed`` varied: the columns that define one ensemble (all but the seed)."""
     variant = varied_params(df)

@@ -1,7 +1,8 @@
 """Which model is best where: one ranking per block of a suite, from its records.
 
 For every block of cases that differ only in the model and the resolution (the
-other case fields fixed; :func:`.common.varied_params` finds them), the models
+other case fields fixed, or set per resolution, :func:`.common.fixed_per_n`;
+:func:`.common.varied_params` finds the fields that vary), the models
 are ranked by the kind's primary error at the finest resolution where the most
 models have a value (:func:`.common.rank_n`), beside the best model's convergence
 order over the block's resolutions and (the patch test) its cost.  Models within
@@ -21,7 +22,7 @@ from __future__ import annotations
 import pandas as pd
 
 from ..analysis import fit_order
-from .common import fmt_param, rank_n, varied_params
+from .common import fixed_per_n, fmt_param, rank_n, varied_params
 
 #: relative difference within which two models count as tied: the spread of one
 #: run's error over round-off-sized changes of the start (Taylor-Green 6-11 % at
@@ -58,8 +59,10 @@ def primary_metric(kind: str, records) -> tuple[str, str] | None:
 
 
 def _blocks(df: pd.DataFrame):
-    """(label, rows) per combination of the varied case fields other than the seed."""
-    keys = [c for c in varied_params(df) if c != "seed"]
+    """(label, rows) per combination of the varied case fields other than the seed
+    and those with one value at each n (settings of the resolution series, as the
+    cavity report treats them: the cylinder's sweep at dx = 0.005)."""
+    keys = [c for c in varied_params(df) if c != "seed" and not fixed_per_n(df, c)]
     if not keys:
         yield "", df
         return
