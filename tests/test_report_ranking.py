@@ -74,8 +74,9 @@ def test_cost_is_the_patch_tests_operator_time_and_is_left_out_for_the_flows():
 def test_each_kind_is_ranked_by_its_reports_primary_error():
     assert primary_metric("patch", [])[0] == "err_eq21"
     assert primary_metric("taylor_green", [])[0] == "decay_rate_error"
-    assert primary_metric("poiseuille", [])[0] == "err_rel_l2_steady"
-    assert primary_metric("couette", [])[0] == "err_rel_l2_steady"
+    # the channels' start-up error, as their pages' verdicts (flows._best)
+    assert primary_metric("poiseuille", [])[0] == "err_rel_l2_t0p1"
+    assert primary_metric("couette", [])[0] == "err_rel_l2_t0p1"
     assert primary_metric("hydrostatic", [])[0] == "pressure_error_max"
     # Ghia has no cylinder: with it the cavity is ranked against OpenFOAM
     assert primary_metric("cavity", [{"cylinder": False}])[0] == "err_u_min"
@@ -85,15 +86,47 @@ def test_each_kind_is_ranked_by_its_reports_primary_error():
 
 def test_a_setting_with_one_value_per_resolution_belongs_to_the_series():
     # as the cylinder campaign's wall-pressure sweep at dx = 0.005 only: one block
-    # ranked at the finest n, with the order over the whole series
-    series = [_rec(m, n, e, eta_factor=0.02 if n == 40 else 0.01)
+    # ranked at the finest n, which names the setting; the order is fitted only over
+    # the resolutions that share the ranked n's setting
+    series = [_rec(m, n, e, eta_factor=0.02 if n == 10 else 0.01)
               for m, k in [("VISC-01", 1.0), ("VISC-03", 0.1)]
-              for n, e in [(10, 4e-2 * k), (20, 1e-2 * k), (40, 2.5e-3 * k)]]
+              for n, e in [(10, 1.0 * k), (20, 1e-2 * k), (40, 2.5e-3 * k)]]
     (row,) = rank_blocks(series).to_dict("records")
-    assert (row["block"], row["n"]) == ("all cases", 40)
-    assert row["order in dx (best)"] == "VISC-03 2.00 (n 10-40)"
+    assert row["block"] == "all cases (along the series: eta_factor = 0.02 at n = 10, 0.01 at n = 20-40)"
+    assert row["n"] == 40
+    assert row["order in dx (best)"] == "VISC-03 2.00 (n 20-40)"
     # beside the default at the same n it is a variant: a block of its own
     beside = series + [_rec(m, 20, e, eta_factor=0.02) for m, e in [("VISC-01", 1e-2),
                                                                      ("VISC-03", 5e-4)]]
     assert [r["block"] for r in rank_blocks(beside).to_dict("records")] == [
         "eta_factor = 0.01", "eta_factor = 0.02"]
+
+
+def test_a_model_without_a_result_at_the_ranked_resolution_is_named():
+    recs = [_rec("VISC-01", 10, 2e-2), _rec("VISC-01", 20, 1e-2),
+            _rec("VISC-03", 10, 1e-3), _rec("VISC-03", 20, 5e-4),
+            _rec("VISC-04", 40, 1e-4)]
+    (row,) = rank_blocks(recs).to_dict("records")
+    assert row["n"] == 20
+    assert row["ranking"] == ("VISC-03 5.00e-04 < VISC-01 1.00e-02; "
+                              "no result at this n: VISC-04")
+
+
+def test_a_missing_value_is_left_out_and_equal_zero_errors_are_tied():
+    recs = [_rec("VISC-01", 10, 0.0), _rec("VISC-03", 10, 0.0),
+            _rec("VISC-04", 10, float("nan"))]
+    (row,) = rank_blocks(recs).to_dict("records")
+    assert row["best"] == "VISC-01 ≈ VISC-03 (tied)"
+    assert "nan" not in row["ranking"] and "VISC-04" not in row["ranking"]
+
+
+def test_the_flow_pages_verdict_ranks_as_the_index_does():
+    import pandas as pd
+
+    from harness.report.flows import _best
+
+    g = pd.DataFrame({"model": ["VISC-01", "VISC-03", "VISC-04"], "n": [50] * 3,
+                      "decay_rate_error": [0.0070, 0.0075, 0.0200]})
+    text = _best(g, "decay_rate_error")
+    assert "VISC-01 7.00e-03 < VISC-03 7.50e-03 < VISC-04 2.00e-02" in text
+    assert "VISC-01, VISC-03 are within 15% of the best" in text

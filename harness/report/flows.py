@@ -100,18 +100,25 @@ def _tables(df, kind):
 
 def _best(g, metric):
     """The ranking at the finest n among those where the most models have a value
-    (while a suite's finest cases run, a ranking there would leave models out)."""
+    (while a suite's finest cases run, a ranking there would leave models out), with
+    the models tied within :data:`.ranking.TIE` of the best (:func:`.ranking.rank_at`,
+    which the index's table uses too)."""
+    from .ranking import TIE, rank_at, ranking_text
+
     if metric not in g or g.empty:
         return ""
-    g = g.dropna(subset=[metric])
-    if g.empty:
+    ranked = rank_at(g, metric)
+    if ranked is None:
         return ""
-    n, _ = rank_n(g, metric)
-    order = g[g["n"] == n].sort_values(metric, kind="stable")
-    parts = [f"{r.model} ({getattr(r, metric):.2e})" for r in order.itertuples()]
+    n, at, tied, missing = ranked
     where = ("At the finest resolution" if n == g["n"].max()
              else "At the finest resolution with every model's result")
-    return f"{where} (n = {int(n)}), by {metric}, best first: " + " < ".join(parts) + "."
+    text = (f"{where} (n = {n}), by {metric}, best first: "
+            + ranking_text(at, metric, missing) + ".")
+    if len(tied) > 1:
+        text += (f" {', '.join(tied)} are within {TIE:.0%} of the best, the spread of one "
+                 "run over round-off-sized changes of the start: not ranked.")
+    return text
 
 
 #: line styles of the variant combinations (colour and marker are the model's);

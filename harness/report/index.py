@@ -59,7 +59,7 @@ class SuiteEntry:
     page: str = ""          # relative link to the suite's page ("" if none)
     figures: list = field(default_factory=list)
     problem: str = ""       # why the page or the gates are missing
-    ranking: object = None  # pandas DataFrame of :func:`.ranking.rank_blocks`, or None
+    ranking: pd.DataFrame | None = None  # :func:`.ranking.rank_blocks` of its records
 
     @property
     def result(self) -> str:

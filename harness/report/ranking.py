@@ -1,21 +1,21 @@
 """Which model is best where: one ranking per block of a suite, from its records.
 
-For every block of cases that differ only in the model and the resolution (the
-other case fields fixed, or set per resolution, :func:`.common.fixed_per_n`;
-:func:`.common.varied_params` finds the fields that vary), the models
-are ranked by the kind's primary error at the finest resolution where the most
-models have a value (:func:`.common.rank_n`), beside the best model's convergence
-order over the block's resolutions and (the patch test) its cost.  Models within
-``TIE`` of the best are reported as tied, each with its order: one run per case
-cannot rank them.  With seeds in a
-block (an ensemble study) each model's value is the median over its seeds.
+A block is the cases that differ only in the model and the resolution: the other
+case fields that vary in the suite (:func:`.common.varied_params`) are fixed, or
+set once per resolution (:func:`.common.fixed_per_n`, a setting of the series).
+In each block the models are ranked by the kind's primary error at the finest
+resolution where the most models have a value (:func:`rank_at`), beside the best
+model's convergence order and (the patch test) its cost.  Models within ``TIE``
+of the best are reported as tied, each with its order.  With seeds in a block (an
+ensemble study) each model's value is the median over its seeds.  The suite pages'
+verdicts on the flows (:func:`.flows._best`) rank with the same function.
 
-The primary errors come from the metric lists of each kind's own report (the
-same lists, imported, not copied): the patch test's Eq. 21 error, Taylor-Green's
-decay-rate error, the channels' steady relative L2 error, the tank's pressure
-error, and the cavity's Err(u_min) against Ghia (against OpenFOAM with the
-cylinder, which Ghia did not compute).  Like every report, this reads records
-and recomputes nothing.
+The primary error is the first metric of each kind's own report (the same lists,
+imported, not copied): the patch test's Eq. 21 error, Taylor-Green's decay-rate
+error, the channels' relative L2 error at t = 0.1 (the start-up; their steady
+error is in each page's tables), the tank's pressure error, and the cavity's
+Err(u_min) against Ghia (against OpenFOAM with the cylinder, which Ghia did not
+compute).  Like every report, this reads records and recomputes nothing.
 """
 from __future__ import annotations
 
@@ -24,23 +24,27 @@ import pandas as pd
 from ..analysis import fit_order
 from .common import fixed_per_n, fmt_param, rank_n, varied_params
 
-#: relative difference within which two models count as tied: the spread of one
-#: run's error over round-off-sized changes of the start (Taylor-Green 6-11 % at
-#: 100^2, taylor_green_spread; the cavity's Err 14-15 % at dx = 0.025,
-#: cavity_spread).  The gates' ``tie`` and the cavity verdict use the same 15 %.
+#: relative difference within which two models count as tied: v <= best (1 + TIE),
+#: the gates' ``tie`` rule.  15 %: the spread of one run's error over round-off-sized
+#: changes of the start (Taylor-Green 6-11 % at 100^2, taylor_green_spread; the
+#: cavity's Err 14-15 % at dx = 0.025, cavity_spread).  The cavity page's verdict
+#: takes 15.3 % of the other model's value instead (report.cavity.ERR_SPREAD).
 TIE = 0.15
 
 #: the cost compared, per kind: only the patch test's operator time, a median over
-#: repeated evaluations taken one model after another.  The flows' times per step
-#: come from runs hours apart on a shared machine (at 150^2 on the lattice the
-#: Taylor-Green records have VISC-01 3.2x slower per step than VISC-04, whose pair
-#: loop costs 1.2-1.3x VISC-01's in the benchmarks), so they do not rank the models'
-#: cost; tests/benchmarks and asv do
+#: the case's repeated evaluations.  The flows' times per step come from runs hours
+#: apart on a shared machine (at 150^2 on the lattice the Taylor-Green records have
+#: VISC-01 3.2x slower per step than VISC-04, whose pair loop costs 1.2-1.3x
+#: VISC-01's in the benchmarks), so they do not rank the models' cost;
+#: tests/benchmarks and asv do
 COST = {"patch": ("time_operator_s", "time per evaluation")}
 
 
 def primary_metric(kind: str, records) -> tuple[str, str] | None:
-    """(metric, label) a block of ``kind`` is ranked by, or None for a kind without one."""
+    """(metric, label) a block of ``kind`` is ranked by, or None for a kind without one:
+    the first metric the kind's own report tabulates (the same lists, imported), and
+    for the cavity Err(u_min) against Ghia, or against OpenFOAM when the block's
+    records have the cylinder (Ghia did not compute it)."""
     if kind == "patch":
         from ..analysis import METRICS
 
@@ -48,8 +52,7 @@ def primary_metric(kind: str, records) -> tuple[str, str] | None:
     if kind in ("taylor_green", "poiseuille", "couette", "hydrostatic"):
         from .flows import METRICS
 
-        return {"poiseuille": METRICS["poiseuille"][2],
-                "couette": METRICS["couette"][2]}.get(kind, METRICS[kind][0])
+        return METRICS[kind][0]
     if kind == "cavity":
         from .cavity import GHIA_METRICS, OF_METRICS
 
@@ -58,56 +61,99 @@ def primary_metric(kind: str, records) -> tuple[str, str] | None:
     return None
 
 
+def rank_at(g: pd.DataFrame, metric: str):
+    """The ranking of the models of ``g`` (columns model, n, ``metric``) at the finest
+    n where the most models have a value (:func:`.common.rank_n`): (n, the rows there
+    best first, the models tied with the best, the models with a value elsewhere but
+    none there).  None when no model has a value."""
+    g = g.dropna(subset=[metric])
+    if g.empty:
+        return None
+    n, _ = rank_n(g, metric)
+    at = g[g["n"] == n].sort_values(metric, kind="stable")
+    best = float(at[metric].iloc[0])
+    tied = [m for m, v in zip(at["model"], at[metric]) if v <= best + TIE * abs(best)]
+    missing = sorted(set(g["model"]) - set(at["model"]))
+    return int(n), at, tied, missing
+
+
+def ranking_text(at: pd.DataFrame, metric: str, missing=()) -> str:
+    """'VISC-03 1.00e-03 < VISC-04 5.00e-03', and the models without a value there."""
+    text = " < ".join(f"{m} {v:.2e}" for m, v in zip(at["model"], at[metric]))
+    return text + (f"; no result at this n: {', '.join(missing)}" if missing else "")
+
+
 def _blocks(df: pd.DataFrame):
-    """(label, rows) per combination of the varied case fields other than the seed
-    and those with one value at each n (settings of the resolution series, as the
-    cavity report treats them: the cylinder's sweep at dx = 0.005)."""
-    keys = [c for c in varied_params(df) if c != "seed" and not fixed_per_n(df, c)]
-    if not keys:
-        yield "", df
-        return
-    tag = df[keys].apply(lambda row: repr(tuple(row)), axis=1)
-    for _, g in df.groupby(tag, sort=True):
-        yield ", ".join(f"{c} = {fmt_param(g[c].iloc[0])}" for c in keys), g
+    """(label, rows, series) per combination of the varied case fields other than the
+    seed and those with one value at each n.  Those are settings of the resolution
+    series (the cylinder's sweep at dx = 0.005 only), as the cavity report treats
+    them; ``series`` names them.  Decided from the records, so a variant whose
+    counterpart at the same n has not run yet counts as a setting until it has."""
+    varied = [c for c in varied_params(df) if c != "seed"]
+    along = [c for c in varied if fixed_per_n(df, c)]
+    keys = [c for c in varied if c not in along]
+    groups = ([((), df)] if not keys else
+              df.groupby(df[keys].apply(lambda row: repr(tuple(row)), axis=1), sort=True))
+    for _, g in groups:
+        label = ", ".join(f"{c} = {fmt_param(g[c].iloc[0])}" for c in keys)
+        series = [c for c in along if g[c].map(repr).nunique() > 1]
+        yield label, g, series
+
+
+def _series_text(g, columns) -> str:
+    """'wall_pressure_sweeps = 0 at n = 40-100, 1 at n = 200'."""
+    parts = []
+    for c in columns:
+        by_value = {}
+        for n, v in g.groupby("n")[c].first().items():
+            by_value.setdefault(repr(v), (v, []))[1].append(int(n))
+        parts.append(f"{c} = " + ", ".join(
+            f"{fmt_param(v)} at n = {min(ns)}" + (f"-{max(ns)}" if len(ns) > 1 else "")
+            for v, ns in by_value.values()))
+    return "; ".join(parts)
 
 
 def rank_blocks(records, kind: str | None = None) -> pd.DataFrame:
-    """One row per block with at least two models ranked: the block, the resolution
-    ranked at, the best model(s), every model's value best first, the best model's
-    order in dx over the block's resolutions and (patch test only, see ``COST``) its
-    cost relative to the cheapest model's there.  Empty when there is nothing to rank."""
+    """One row per block with at least two models ranked (blocks of one model are
+    left out): the block, the resolution ranked at (:func:`rank_at`), the metric, the
+    best model(s), every model's value there best first (and the models without
+    one), each best model's order in dx, fitted over its own resolutions that share
+    the ranked n's settings (a series setting that changes along n, named in the
+    block, does not enter a fit), and (patch test only, see ``COST``) its cost
+    relative to the cheapest model's at that n.  With seeds, each model's median
+    over them.  Failed records are left out; empty when nothing can be ranked."""
     ok = [r for r in records if r.get("status") == "ok"]
     columns = ["block", "n", "metric", "best", "ranking", "order in dx (best)",
                "cost (best / cheapest)"]
     if not ok:
         return pd.DataFrame(columns=columns)
     kind = kind or ok[0].get("kind")
-    metric = primary_metric(kind, ok)
-    if metric is None:
-        return pd.DataFrame(columns=columns)
-    metric, label = metric
-    cost = COST.get(kind)
     df = pd.DataFrame(ok)
-    if metric not in df or "model" not in df or "n" not in df:
+    if "model" not in df or "n" not in df:
         return pd.DataFrame(columns=columns)
+    cost = COST.get(kind)
     rows = []
-    for block, g in _blocks(df):
+    for block, g, series in _blocks(df):
+        metric = primary_metric(kind, g.to_dict("records"))
+        if metric is None or metric[0] not in g:
+            continue
+        metric, label = metric
         g = g.dropna(subset=[metric])
         if g["model"].nunique() < 2:
             continue
         # an ensemble: each model's median over its seeds at each n
         agg = {metric: "median"} | ({cost[0]: "median"} if cost and cost[0] in g else {})
+        agg |= {c: "first" for c in series}
         per = g.groupby(["model", "n"], as_index=False).agg(agg)
-        n, _ = rank_n(per, metric)
-        at = per[per["n"] == n].sort_values(metric, kind="stable")
+        n, at, tied, missing = rank_at(per, metric)
         if at["model"].nunique() < 2:
             continue
-        best_value = float(at[metric].iloc[0])
-        tied = [m for m, v in zip(at["model"], at[metric]) if v <= best_value * (1 + TIE)]
-        ranking = " < ".join(f"{m} {v:.2e}" for m, v in zip(at["model"], at[metric]))
+        same = per
+        for c in series:
+            same = same[same[c].map(repr) == at[c].map(repr).iloc[0]]
         orders = []
         for m in tied:
-            s = per[per["model"] == m].sort_values("n")
+            s = same[same["model"] == m].sort_values("n")
             orders.append(f"{m} {fit_order(s['n'], s[metric]):.2f} "
                           f"(n {int(s['n'].min())}-{int(s['n'].max())})"
                           if s["n"].nunique() >= 2 else f"{m} –")
@@ -115,11 +161,15 @@ def rank_blocks(records, kind: str | None = None) -> pd.DataFrame:
         if cost and cost[0] in at and at[cost[0]].notna().all() and at[cost[0]].min() > 0:
             best_cost = float(at.loc[at["model"] == tied[0], cost[0]].iloc[0])
             ratio = f"{best_cost / float(at[cost[0]].min()):.2f} ({cost[1]})"
-        rows.append({"block": block or "all cases", "n": int(n), "metric": label,
+        name = block or "all cases"
+        if series:
+            name += f" (along the series: {_series_text(g, series)})"
+        rows.append({"block": name, "n": n, "metric": label,
                      "best": (" ≈ ".join(tied) + (" (tied)" if len(tied) > 1 else "")),
-                     "ranking": ranking, "order in dx (best)": "; ".join(orders),
+                     "ranking": ranking_text(at, metric, missing),
+                     "order in dx (best)": "; ".join(orders),
                      "cost (best / cheapest)": ratio})
     return pd.DataFrame(rows, columns=columns)
 
 
-__all__ = ["TIE", "primary_metric", "rank_blocks"]
+__all__ = ["TIE", "primary_metric", "rank_at", "rank_blocks", "ranking_text"]
