@@ -20,7 +20,7 @@ import pandas as pd  # noqa: E402
 from .. import analysis as A  # noqa: E402
 from .common import (  # noqa: E402
     clear_figures, ensemble_keys, figure_block, finest_each, fmt_param, orders_block,
-    rank_n, spread_table, table_html, varied_params, where_finest, write_page)
+    spread_table, table_html, varied_params, where_finest, write_page)
 from .figures import model_style  # noqa: E402
 
 #: per kind: (metric, label) pairs tabulated and plotted against n
