@@ -236,7 +236,8 @@ def test_a_setting_fixed_at_each_resolution_is_part_of_the_series_not_a_variant(
     block beside the default at the same n (cavity_re100's mirror ghosts) must."""
     import pandas as pd
 
-    from harness.report.cavity import _fixed_per_n, _series_note
+    from harness.report.cavity import _series_note
+    from harness.report.common import fixed_per_n as _fixed_per_n
 
     series = pd.DataFrame({"n": [40, 40, 100, 200, 200],
                            "wall_pressure_sweeps": [0, 0, 0, 1, 1]})

@@ -28,9 +28,9 @@ import pandas as pd  # noqa: E402
 
 from .. import analysis as A  # noqa: E402
 from .common import (  # noqa: E402
-    clear_figures, ensemble_keys, figure_block, finest_each, fmt_param, orders_block,
-    rank_n, slug, spread_table, table_html, varied_params, where_finest, write_page)
-from .common import fixed_per_n as _fixed_per_n  # noqa: E402
+    clear_figures, ensemble_keys, figure_block, finest_each, fixed_per_n, fmt_param,
+    orders_block, rank_n, slug, spread_table, table_html, values_along_n, varied_params,
+    where_finest, write_page)
 from .figures import _models, model_style  # noqa: E402
 
 GHIA_METRICS = [("err_u_min", "Err = |u_min - u_min,Ghia|"),
@@ -522,13 +522,9 @@ def _defined_cases(suite, df):
 
 def _series_note(g, columns) -> str:
     """'wall_pressure_sweeps = 0 at n = 40, 50, ...; 1 at n = 200' for each column."""
-    parts = []
-    for c in columns:
-        by_value = {}
-        for n, v in g.groupby("n")[c].first().items():
-            by_value.setdefault(v, []).append(str(int(n)))
-        parts.append(f"{c} = " + "; ".join(f"{fmt_param(v)} at n = {', '.join(ns)}"
-                                           for v, ns in by_value.items()))
+    parts = [f"{c} = " + "; ".join(f"{fmt_param(v)} at n = {', '.join(map(str, ns))}"
+                                   for v, ns in values_along_n(g, c))
+             for c in columns]
     return ("Settings that change along the resolution series (one value per n, so not "
             "a variant to compare at one n): " + ". ".join(parts) + ".")
 
@@ -613,7 +609,7 @@ def build(suite: dict, records: list[dict], gates: list[dict], out_dir):
         variants = [c for c in varied_params(df) if c not in ("re", "cylinder")]
         defined = _defined_cases(suite, df)
         per_n = [c for c in variants if c != "seed" and c in defined
-                 and _fixed_per_n(defined, c)]
+                 and fixed_per_n(defined, c)]
         variants = [c for c in variants if c not in per_n]
         if "seed" in variants:
             # an ensemble over seeds: its spread is the result; the figures show one

@@ -175,6 +175,15 @@ def fixed_per_n(df, column) -> bool:
     return bool((df.groupby("n")[column].agg(lambda v: v.map(repr).nunique()) == 1).all())
 
 
+def values_along_n(g, column) -> list[tuple]:
+    """[(value, [n, ...]), ...]: each value of ``column`` with the resolutions that
+    have it, in order of n (one value per n: see :func:`fixed_per_n`)."""
+    by_value = {}
+    for n, v in g.groupby("n")[column].first().items():
+        by_value.setdefault(repr(v), (v, []))[1].append(int(n))
+    return list(by_value.values())
+
+
 def ensemble_keys(df):
     """With ``seed`` varied: the columns that define one ensemble (all but the seed)."""
     variant = varied_params(df)

@@ -22,7 +22,7 @@ from __future__ import annotations
 import pandas as pd
 
 from ..analysis import fit_order
-from .common import fixed_per_n, fmt_param, rank_n, varied_params
+from .common import fixed_per_n, fmt_param, rank_n, values_along_n, varied_params
 
 #: relative difference within which two models count as tied: v <= best (1 + TIE),
 #: the gates' ``tie`` rule.  15 %: the spread of one run's error over round-off-sized
@@ -102,15 +102,9 @@ def _blocks(df: pd.DataFrame):
 
 def _series_text(g, columns) -> str:
     """'wall_pressure_sweeps = 0 at n = 40-100, 1 at n = 200'."""
-    parts = []
-    for c in columns:
-        by_value = {}
-        for n, v in g.groupby("n")[c].first().items():
-            by_value.setdefault(repr(v), (v, []))[1].append(int(n))
-        parts.append(f"{c} = " + ", ".join(
-            f"{fmt_param(v)} at n = {min(ns)}" + (f"-{max(ns)}" if len(ns) > 1 else "")
-            for v, ns in by_value.values()))
-    return "; ".join(parts)
+    return "; ".join(f"{c} = " + ", ".join(
+        f"{fmt_param(v)} at n = {min(ns)}" + (f"-{max(ns)}" if len(ns) > 1 else "")
+        for v, ns in values_along_n(g, c)) for c in columns)
 
 
 def rank_blocks(records, kind: str | None = None) -> pd.DataFrame:
