@@ -340,14 +340,14 @@ def test_periodic_box_without_ghosts(model, amplitude):
     assert np.allclose(per, ref, rtol=1e-10, atol=1e-10 * np.abs(ref).max())
 
 
-def _taylor_green_mode_scale(model, n, amplitude=0.0, seed=1):
+def _taylor_green_mode_scale(model, n, amplitude=0.0, seed=1, h_factor=1.3):
     """lap u projected on -8 pi^2 u for the Taylor-Green mode on a periodic n^2 box:
     the factor by which the model's viscous term speeds up the decay."""
     from harness import particles
     from harness.kernels import support_radius
     from harness.neighbours import find_neighbours
 
-    dx, h = 1.0 / n, 1.3 / n
+    dx, h = 1.0 / n, h_factor / n
     pos, _ = particles.lattice(n, 2, pad=0)
     if amplitude:
         pos = particles.perturb(pos, dx, amplitude, seed=seed) % 1.0
@@ -380,6 +380,22 @@ def test_visc01_keeps_its_lattice_sum_excess_on_the_taylor_green_mode():
     assert abs(v3[100]) > 3.5 * abs(v3[200]), v3
     for seed in (1, 2):
         assert _taylor_green_mode_scale("VISC-01", 100, amplitude=0.6, seed=seed) - 1 < 0.005
+
+
+def test_visc01_lattice_sum_excess_falls_at_h_2_dx():
+    """The wider kernel of suites/taylor_green_h2.toml.  At h = 2.0 dx VISC-01's
+    excess on the Taylor-Green mode falls with n instead of levelling off near +1 %
+    (h = 1.3 dx, test above): measured -1.10, -0.35, -0.21, -0.165 % at 50^2, 100^2,
+    150^2, 200^2, levelling off near -0.1 % by 400^2 (-0.131, -0.118 % at 300^2 and
+    400^2).  h = 1.2 ... 1.8 dx all level off at 0.6-1.6 % (docs/verification-flows.md).
+    Bounds: its magnitude falls at every step from 50^2 to 200^2, at least 2.5 times
+    from 50^2 to 100^2, and is below 0.3 % from 150^2 on, a third of the h = 1.3 dx
+    floor; below that VISC-01 has a floor of its own, which the test does not claim
+    away."""
+    e = {n: abs(_taylor_green_mode_scale("VISC-01", n, h_factor=2.0) - 1)
+         for n in (50, 100, 150, 200)}
+    assert e[50] > 2.5 * e[100] and e[100] > e[150] > e[200], e
+    assert e[150] < 0.003 and e[200] < 0.003, e
 
 
 def test_every_form_of_the_volume_reaches_the_loops_as_one_type():
