@@ -1,0 +1,61 @@
+"""The cubic spline pairs at h = 2 dx in the flow; Wendland C2 does not.
+
+suites/taylor_green_h2.toml widens the kernel to h = 2.0 dx to remove VISC-01's
+lattice-sum excess (tests/test_operators.py).  With the cubic spline its 50^2 cases
+diverge at step 35 (t = 0.35): the smallest pair distance falls steadily from 0.94 dx
+to 0.18 dx before |u| passes 10 u_ref.  That is the pairing instability of the
+B-splines at large h / dx (Dehnen & Aly 2012, MNRAS 425:1068): the cubic spline's
+gradient peaks at r = 2/3 h, here 1.33 dx, beyond the lattice spacing, so a closer
+pair repels less.  Wendland C2, whose gradient has no such maximum, is free of it,
+and the same start keeps its smallest distance near 0.3 dx at t = 0.3 and runs on.
+
+Measured (taylor_green_alpha's scheme, VISC-01, 50^2, lattice start): smallest pair
+distance at t = 0.3, cubic 0.188 dx, Wendland C2 0.300 dx.  The bound 0.25 dx lies
+between the two.  The cubic spline at h = 1.3 dx (the harness default) reaches
+0.14 dx by t = 1 without diverging, so the distance alone is not the test: the
+divergence of the one kernel and the run of the other from the same start are.
+"""
+import numpy as np
+from harness.cases.taylor_green import TaylorGreenCase
+from harness.isph import Solver
+from harness.isph.solver import SolverDiverged
+
+
+def _smallest_pair_distance(pos, dx):
+    d = pos[:, None, :] - pos[None, :, :]
+    d -= np.round(d)                       # the periodic unit box
+    r2 = (d**2).sum(axis=2)
+    np.fill_diagonal(r2, np.inf)
+    return float(np.sqrt(r2.min())) / dx
+
+
+def _run(kernel, t_end):
+    """Step to t_end or to a divergence; the smallest pair distance at t = 0.3."""
+    case = TaylorGreenCase(model="VISC-01", n=50, kernel=kernel, h_factor=2.0,
+                           alpha_scaling="advective", shift_carry=2)
+    cfg = case.config()
+    solver = Solver(cfg, case.initial_flow(cfg))
+    at_03, diverged = None, None
+    while solver.state.t < t_end - 1e-12:
+        try:
+            solver.step()
+        except SolverDiverged as e:
+            diverged = e
+            break
+        if at_03 is None and solver.state.t >= 0.3 - 1e-12:
+            at_03 = _smallest_pair_distance(solver.state.pos, 1.0 / case.n)
+    return solver, at_03, diverged
+
+
+def test_cubic_spline_pairs_and_diverges_at_h_2_dx():
+    _, at_03, diverged = _run("cubic", 0.5)
+    assert at_03 < 0.25, at_03
+    assert diverged is not None and diverged.t < 0.5
+
+
+def test_wendland_c2_runs_from_the_same_start_at_h_2_dx():
+    solver, at_03, diverged = _run("wendland2", 0.5)
+    assert diverged is None, diverged
+    assert at_03 > 0.25, at_03
+    # the vortex decays: no particle is faster than the start's 1.0
+    assert np.abs(solver.state.velocity).max() < 1.0
