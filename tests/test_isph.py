@@ -722,3 +722,39 @@ def test_a_hierarchy_of_an_older_matrix_with_the_current_matrix_on_the_finest_le
         assert info == 0 and np.linalg.norm(rhs - a @ x) <= 1e-8 * np.linalg.norm(rhs)
         iterations[name] = count[0]
     assert iterations["fresh"] < iterations["stale"], iterations
+
+
+def test_a_killed_taylor_green_case_resumes_from_its_checkpoint(tmp_path, monkeypatch):
+    """Long Taylor-Green cases (150^2 at h = 2 dx: about an hour) checkpoint like the
+    cavity's: killed after a checkpoint, the rerun resumes there and records the same
+    decay rate and L1 error as an uninterrupted run (to the resume's round-off), and
+    says where it resumed.  20^2, t = 0.5 (31 steps), a checkpoint every 20 steps."""
+    from harness.cases import taylor_green as tg
+
+    monkeypatch.setenv("HARNESS_CHECKPOINT_DIR", str(tmp_path / "ck"))
+    monkeypatch.setattr(tg, "CHECKPOINT_STEPS", 20)
+    case = tg.TaylorGreenCase(model="VISC-03", n=20, t_end=0.5)
+    whole = case.run()
+    assert not list((tmp_path / "ck").glob("*.npz"))    # removed once finished
+
+    real_run = Solver.run
+
+    class Killed(Exception):
+        pass
+
+    def killed(self, t_end, *, callback=None):
+        real_run(self, 25 * self.dt, callback=callback)
+        raise Killed
+
+    monkeypatch.setattr(Solver, "run", killed)
+    with pytest.raises(Killed):
+        case.run()
+    (checkpoint,) = (tmp_path / "ck").glob("*.npz")
+    assert np.load(checkpoint)["step"] == 20
+    monkeypatch.setattr(Solver, "run", real_run)
+    resumed = case.run()
+    assert resumed["resumed_at_step"] == 20 and whole["resumed_at_step"] == 0
+    assert resumed["steps"] == whole["steps"]
+    assert resumed["decay_rate"] == pytest.approx(whole["decay_rate"], rel=1e-9)
+    assert resumed["l1_velocity_error"] == pytest.approx(whole["l1_velocity_error"],
+                                                         rel=1e-8)

@@ -45,6 +45,13 @@ def exact_velocity(pos, t, re, u0=1.0):
                      e * np.sin(2 * np.pi * x) * np.cos(2 * np.pi * y)], axis=1)
 
 
+#: steps between checkpoints (rounded down to a multiple of the AMG rebuild interval,
+#: as the cavity does, so a resumed run rebuilds its hierarchy on the same steps).  Not
+#: a case field: where a run checkpoints does not change its result, so it is not part
+#: of the case id.  A 150^2 case at h = 2.0 dx takes about 1 h (suites/taylor_green_h2)
+CHECKPOINT_STEPS = 1000
+
+
 @dataclass(frozen=True)
 class TaylorGreenCase(ISPHCase):
     kind: ClassVar[str] = "taylor_green"
@@ -97,7 +104,8 @@ class TaylorGreenCase(ISPHCase):
         cfg = self.config()
         state = self.initial_flow(cfg)
         pos = state.pos.copy()
-        solver, wall = run_solver(self, cfg, state)
+        every = CHECKPOINT_STEPS - CHECKPOINT_STEPS % cfg.amg_every
+        solver, wall = run_solver(self, cfg, state, checkpoint_every=every)
         st = solver.state
         t = np.array(st.series["t"])
         ke = np.array(st.series["kinetic_energy"])
