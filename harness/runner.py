@@ -122,10 +122,31 @@ def execute(case, suite_name: str, workdir: str | None = None) -> dict:
     return record
 
 
-def _init_worker(threads: int) -> None:
+#: how often a pool worker checks that the runner that started it is alive (seconds)
+PARENT_POLL_S = 2.0
+
+
+def _exit_with_parent(parent: int) -> None:
+    """Leave as soon as the runner is gone.  A killed ``harness run`` (SIGTERM or
+    SIGKILL) cannot shut its pool down, and its workers went on computing cases whose
+    results no one would write: on 2026-12-20 six such orphans of three killed runs
+    shared the two cores with the resumed run for up to two hours.  Only the runner
+    writes records, so nothing finished is lost; the case in flight resumes from its
+    checkpoint."""
+    while True:
+        time.sleep(PARENT_POLL_S)
+        if os.getppid() != parent:
+            os._exit(1)
+
+
+def _init_worker(threads: int, parent: int) -> None:
+    import threading
+
     import numba
 
     numba.set_num_threads(max(1, threads))
+    threading.Thread(target=_exit_with_parent, args=(parent,), daemon=True,
+                     name="exit-with-parent").start()
 
 
 class ExecutorError(RuntimeError):
@@ -299,7 +320,8 @@ def run_suite(suite, store: Store, *, jobs: int = 1, force: bool = False,
             # spawn, not fork: numba's OpenMP threads do not survive a fork
             ctx = multiprocessing.get_context("spawn")
             with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx,
-                                     initializer=_init_worker, initargs=(threads,)) as pool:
+                                     initializer=_init_worker,
+                                     initargs=(threads, os.getpid())) as pool:
                 futures = [pool.submit(execute, c, suite.name, workdir) for c in todo]
                 try:
                     for fut in as_completed(futures):
