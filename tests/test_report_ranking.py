@@ -130,3 +130,27 @@ def test_the_flow_pages_verdict_ranks_as_the_index_does():
     text = _best(g, "decay_rate_error")
     assert "VISC-01 7.00e-03 < VISC-03 7.50e-03 < VISC-04 2.00e-02" in text
     assert "VISC-01, VISC-03 are within 15% of the best" in text
+
+
+def test_one_resolution_blocks_along_n_form_a_series():
+    """taylor_green_h2's fixed steps (one dt per n) are one series on the flow page,
+    with the step named at each n; a block with several n stays as it is, and two
+    one-resolution blocks at the same n are variants, not a series."""
+    import pandas as pd
+
+    from harness.report.common import series_blocks
+
+    df = pd.DataFrame({
+        "n": [50, 100, 50, 100, 150, 150],
+        "model": ["A"] * 6,
+        "kernel": ["w"] * 5 + ["c"],
+        "dt": [0.0, 0.0, 0.0065, 0.0021125, 0.0009, 0.0009],
+    })
+    blocks = dict((label, g) for label, g in series_blocks(df, ["kernel", "dt"]))
+    series = "kernel = w, dt per n: 0.0065 at n = 50, 0.0021125 at n = 100, 0.0009 at n = 150"
+    assert set(blocks) == {"kernel = c, dt = 0.0009", "kernel = w, dt = 0.0", series}
+    assert sorted(blocks[series]["n"]) == [50, 100, 150]
+    assert sorted(blocks["kernel = w, dt = 0.0"]["n"]) == [50, 100]
+    # the same n twice: two variants, each its own block
+    twin = pd.DataFrame({"n": [50, 50], "model": ["A", "A"], "dt": [0.1, 0.2]})
+    assert [label for label, _ in series_blocks(twin, ["dt"])] == ["dt = 0.1", "dt = 0.2"]

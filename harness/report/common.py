@@ -175,6 +175,41 @@ def fixed_per_n(df, column) -> bool:
     return bool((df.groupby("n")[column].agg(lambda v: v.map(repr).nunique()) == 1).all())
 
 
+def series_blocks(df, keys):
+    """(label, rows) per combination of ``keys``, except that combinations holding
+    one resolution each, equal in every key but one, and at different n, are one
+    block: a resolution series whose setting changes with n (taylor_green_h2's fixed
+    steps, 0.0065 at 50^2, 0.0021125 at 100^2, ...), as :func:`fixed_per_n` finds
+    such settings for a whole suite.  The label then gives that key's value at each
+    n.  Without this every point of such a series is a block of its own, with no
+    order and no comparison along n."""
+    if not keys:
+        return [("", df)]
+    groups = [(dict(zip(keys, k if isinstance(k, tuple) else (k,))), g)
+              for k, g in df.groupby(keys, sort=True)]
+    merged, used = [], set()
+    for column in keys:
+        others = [c for c in keys if c != column]
+        buckets = {}
+        for i, (vals, g) in enumerate(groups):
+            if i not in used and g["n"].nunique() == 1:
+                buckets.setdefault(repr(tuple(vals[c] for c in others)), []).append(i)
+        for members in buckets.values():
+            ns = [int(groups[i][1]["n"].iloc[0]) for i in members]
+            if len(members) < 2 or len(set(ns)) < len(ns):
+                continue
+            used.update(members)
+            rows = pd.concat([groups[i][1] for i in members])
+            head = ", ".join(f"{c} = {fmt_param(groups[members[0]][0][c])}" for c in others)
+            along = ", ".join(f"{fmt_param(groups[i][0][column])} at n = {n}"
+                              for n, i in sorted(zip(ns, members)))
+            merged.append((min(members), (head + ", " if head else "")
+                           + f"{column} per n: {along}", rows))
+    plain = [(i, ", ".join(f"{c} = {v}" for c, v in vals.items()), g)
+             for i, (vals, g) in enumerate(groups) if i not in used]
+    return [(label, g) for _, label, g in sorted(plain + merged, key=lambda t: t[0])]
+
+
 def values_along_n(g, column) -> list[tuple]:
     """[(value, [n, ...]), ...]: each value of ``column`` with the resolutions that
     have it, in order of n (one value per n: see :func:`fixed_per_n`)."""

@@ -20,7 +20,7 @@ import pandas as pd  # noqa: E402
 from .. import analysis as A  # noqa: E402
 from .common import (  # noqa: E402
     clear_figures, ensemble_keys, figure_block, finest_each, fmt_param, orders_block,
-    spread_table, table_html, varied_params, where_finest, write_page)
+    series_blocks, spread_table, table_html, varied_params, where_finest, write_page)
 from .figures import model_style  # noqa: E402
 
 #: per kind: (metric, label) pairs tabulated and plotted against n
@@ -75,10 +75,7 @@ def _tables(df, kind):
         return ([spread] if spread else []) + _study_table(df, kind, group_cols)
     if group_cols and df["model"].nunique() == 1:
         return _study_table(df, kind, group_cols)
-    groups = df.groupby(group_cols) if group_cols else [((), df)]
-    for key, g in groups:
-        key = key if isinstance(key, tuple) else (key,)
-        label = ", ".join(f"{c} = {v}" for c, v in zip(group_cols, key))
+    for label, g in series_blocks(df, group_cols):
         cols = {}
         for metric, name in METRICS[kind] + EXTRA:
             if metric in g and g[metric].notna().any():
