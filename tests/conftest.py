@@ -22,6 +22,27 @@ def last_ppe_system(solver, steps):
     return captured
 
 
+class Killed(Exception):
+    """Raised by :func:`kill_case_after` where a killed process would have stopped."""
+
+
+def kill_case_after(monkeypatch, case, steps):
+    """Run ``case.run()`` as a process killed after ``steps`` solver steps: its
+    checkpoints up to then stay in HARNESS_CHECKPOINT_DIR, nothing is recorded."""
+    from harness.isph import Solver
+
+    real_run = Solver.run
+
+    def killed(self, t_end, *, callback=None):
+        real_run(self, steps * self.dt, callback=callback)
+        raise Killed
+
+    with monkeypatch.context() as m:
+        m.setattr(Solver, "run", killed)
+        with pytest.raises(Killed):
+            case.run()
+
+
 def make_lattice(n, dim=2, c=1.3, kernel="cubic", amplitude=0.0, seed=7):
     """Padded lattice on the unit box: (pos, inside, dx, h)."""
     dx = 1.0 / n

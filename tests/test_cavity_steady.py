@@ -5,8 +5,8 @@ import math
 import numpy as np
 import pytest
 
+from conftest import kill_case_after
 from harness.cases.cavity import CavityCase, steady_time
-from harness.isph import Solver
 
 
 def test_the_steady_time_is_where_the_relative_rate_first_falls_below_the_tolerance():
@@ -40,21 +40,9 @@ def test_a_cavity_resumed_after_its_steady_time_records_that_time(tmp_path, monk
     whole = case.run()
     assert whole["steady_time"] == pytest.approx(2.64, abs=0.01)
 
-    real_run = Solver.run
-
-    class Killed(Exception):
-        pass
-
-    def killed(self, t_end, *, callback=None):
-        real_run(self, 140 * self.dt, callback=callback)
-        raise Killed
-
-    monkeypatch.setattr(Solver, "run", killed)
-    with pytest.raises(Killed):
-        case.run()
+    kill_case_after(monkeypatch, case, 140)
     (checkpoint,) = (tmp_path / "ck").glob("*.npz")
     assert np.load(checkpoint)["step"] == 140
-    monkeypatch.setattr(Solver, "run", real_run)
     resumed = case.run()
     assert resumed["steady_time"] == whole["steady_time"]
     assert resumed["u_min"] == pytest.approx(whole["u_min"], abs=1e-9)

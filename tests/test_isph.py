@@ -729,6 +729,7 @@ def test_a_killed_taylor_green_case_resumes_from_its_checkpoint(tmp_path, monkey
     cavity's: killed after a checkpoint, the rerun resumes there and records the same
     decay rate and L1 error as an uninterrupted run (to the resume's round-off), and
     says where it resumed.  20^2, t = 0.5 (31 steps), a checkpoint every 20 steps."""
+    from conftest import kill_case_after
     from harness.cases import taylor_green as tg
 
     monkeypatch.setenv("HARNESS_CHECKPOINT_DIR", str(tmp_path / "ck"))
@@ -737,21 +738,9 @@ def test_a_killed_taylor_green_case_resumes_from_its_checkpoint(tmp_path, monkey
     whole = case.run()
     assert not list((tmp_path / "ck").glob("*.npz"))    # removed once finished
 
-    real_run = Solver.run
-
-    class Killed(Exception):
-        pass
-
-    def killed(self, t_end, *, callback=None):
-        real_run(self, 25 * self.dt, callback=callback)
-        raise Killed
-
-    monkeypatch.setattr(Solver, "run", killed)
-    with pytest.raises(Killed):
-        case.run()
+    kill_case_after(monkeypatch, case, 25)
     (checkpoint,) = (tmp_path / "ck").glob("*.npz")
     assert np.load(checkpoint)["step"] == 20
-    monkeypatch.setattr(Solver, "run", real_run)
     resumed = case.run()
     assert resumed["resumed_at_step"] == 20 and whole["resumed_at_step"] == 0
     assert resumed["steps"] == whole["steps"]
