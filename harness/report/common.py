@@ -175,14 +175,14 @@ def fixed_per_n(df, column) -> bool:
     return bool((df.groupby("n")[column].agg(lambda v: v.map(repr).nunique()) == 1).all())
 
 
-def series_blocks(df, keys):
+def series_blocks(df, keys, fmt=str):
     """(label, rows) per combination of ``keys``, except that combinations holding
     one resolution each, equal in every key but one, and at different n, are one
     block: a resolution series whose setting changes with n (taylor_green_h2's fixed
     steps, 0.0065 at 50^2, 0.0021125 at 100^2, ...), as :func:`fixed_per_n` finds
     such settings for a whole suite.  The label then gives that key's value at each
     n.  Without this every point of such a series is a block of its own, with no
-    order and no comparison along n."""
+    order and no comparison along n.  ``fmt`` formats the values of the labels."""
     if not keys:
         return [("", df)]
     groups = [(dict(zip(keys, k if isinstance(k, tuple) else (k,))), g)
@@ -200,12 +200,12 @@ def series_blocks(df, keys):
                 continue
             used.update(members)
             rows = pd.concat([groups[i][1] for i in members])
-            head = ", ".join(f"{c} = {fmt_param(groups[members[0]][0][c])}" for c in others)
-            along = ", ".join(f"{fmt_param(groups[i][0][column])} at n = {n}"
+            head = ", ".join(f"{c} = {fmt(groups[members[0]][0][c])}" for c in others)
+            along = ", ".join(f"{fmt(groups[i][0][column])} at n = {n}"
                               for n, i in sorted(zip(ns, members)))
             merged.append((min(members), (head + ", " if head else "")
                            + f"{column} per n: {along}", rows))
-    plain = [(i, ", ".join(f"{c} = {v}" for c, v in vals.items()), g)
+    plain = [(i, ", ".join(f"{c} = {fmt(v)}" for c, v in vals.items()), g)
              for i, (vals, g) in enumerate(groups) if i not in used]
     return [(label, g) for _, label, g in sorted(plain + merged, key=lambda t: t[0])]
 

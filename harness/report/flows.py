@@ -146,23 +146,27 @@ def _variant_lines(df, variant):
     return [first[k] for k in keys], style
 
 
-def _legend(ax, df, variant, style):
-    """One legend entry per model (colour, marker) and one per combination of
-    the variant values (line style), instead of one per line."""
+def _legend(ax, models, lines):
+    """One legend entry per model (colour, marker) and one per line style,
+    ``lines`` = [(label, (ls, lw)), ...], instead of one per line."""
     from matplotlib.lines import Line2D
 
     handles = []
-    for model in sorted(df["model"].unique()):
+    for model in sorted(models):
         st = model_style(model)
         handles.append(Line2D([], [], color=st["color"], marker=st["marker"], ls="none",
                               label=model))
-    combos, _ = _variant_lines(df, variant)
-    for rest in combos:
-        ls, lw = style(rest)
-        handles.append(Line2D([], [], color="0.3", ls=ls, lw=lw, label=", ".join(
-            f"{c} = {fmt_param(v)}" for c, v in zip(variant, rest))))
+    for label, (ls, lw) in lines:
+        handles.append(Line2D([], [], color="0.3", ls=ls, lw=lw, label=label))
     ax.legend(handles=handles, loc="center left", bbox_to_anchor=(1.02, 0.5),
               frameon=False, fontsize=8, handlelength=3)
+
+
+def _variant_legend(df, variant, style):
+    """The legend lines of the combinations of ``variant`` values in ``df``."""
+    combos, _ = _variant_lines(df, variant)
+    return [(", ".join(f"{c} = {fmt_param(v)}" for c, v in zip(variant, rest)), style(rest))
+            for rest in combos]
 
 
 #: solver options that get a row of panels each in the error-against-resolution
@@ -210,14 +214,25 @@ def _error_vs_n(df, kind, out_dir):
     facets, variant, rows = _facet_rows(df, [c for c in varied_params(df) if c != "seed"])
     fig, axes = _facet_figure(rows, metrics)
     ensembles = ensemble_keys(df) is not None
-    _, style = _variant_lines(df, variant)
-    for row, (where, part) in zip(axes, rows):
+    # one line per model and series (common.series_blocks: a setting that changes with
+    # n, such as a fixed step per n, is one line, not a point per value)
+    blocks = [series_blocks(part, variant, fmt=fmt_param) for _, part in rows]
+    labels = sorted({label for row_blocks in blocks for label, _ in row_blocks})
+
+    def style(label):
+        if not variant:
+            return "-", 1.5
+        i = labels.index(label)
+        return LINE_STYLES[i % len(LINE_STYLES)], 1.5 + 1.2 * (i // len(LINE_STYLES))
+
+    for row, (where, part), row_blocks in zip(axes, rows, blocks):
         for ax, (metric, name) in zip(row, metrics):
-            for (model, *rest), g in part.groupby(["model"] + variant, dropna=False):
+            for (label, g), (model, m) in ((b, mg) for b in row_blocks
+                                           for mg in b[1].groupby("model")):
                 st = model_style(model)
-                by_n = g.groupby("n")[metric]
+                by_n = m.groupby("n")[metric]
                 med = by_n.median().clip(lower=1e-16)
-                ls, lw = style(rest)
+                ls, lw = style(label)
                 ax.loglog(med.index, med.to_numpy(), ls=ls, lw=lw, marker=st["marker"],
                           color=st["color"])
                 if ensembles:
@@ -230,7 +245,8 @@ def _error_vs_n(df, kind, out_dir):
             ax.set_xlabel("n (particles per unit length)")
             ax.set_title(_panel_title(name, where), fontsize=9)
             ax.grid(True, which="both", alpha=0.3)
-        _legend(row[-1], part, variant, style)
+        _legend(row[-1], part["model"].unique(),
+                [(label, style(label)) for label, _ in row_blocks] if variant else [])
     fig.suptitle(f"{TITLES[kind]}: errors against resolution")
     return [figure_block(fig, out_dir, "fig_errors", "Errors against resolution",
                          "Each error measure against the number of particles per unit "
@@ -270,7 +286,8 @@ def _error_vs_dt(df, kind, out_dir):
             ax.set_title(_panel_title(name, where), fontsize=9)
             ax.grid(True, which="both", alpha=0.3)
         if drawn:
-            _legend(row[-1], pd.concat(drawn), others, style)
+            drawn = pd.concat(drawn)
+            _legend(row[-1], drawn["model"].unique(), _variant_legend(drawn, others, style))
     fig.suptitle(f"{TITLES[kind]}: errors against the time step")
     return [figure_block(fig, out_dir, "fig_errors_dt", "Errors against the time step",
                          "Each error measure against the step used (a case with dt = 0 "
