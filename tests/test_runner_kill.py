@@ -26,6 +26,11 @@ model = ["VISC-01", "VISC-03"]
 """
 
 
+def _stat(pid):
+    """The fields of /proc/<pid>/stat after the command name (state, ppid, ...)."""
+    return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+
+
 def _children(pid):
     """(pid, cmdline) of the processes whose parent is ``pid``."""
     out = []
@@ -33,23 +38,23 @@ def _children(pid):
         if not d.name.isdigit():
             continue
         try:
-            stat = (d / "stat").read_text()
+            ppid = int(_stat(d.name)[1])
             cmd = (d / "cmdline").read_bytes().replace(b"\0", b" ").decode()
         except OSError:
             continue
-        if int(stat.rsplit(")", 1)[1].split()[1]) == pid:
+        if ppid == pid:
             out.append((int(d.name), cmd))
     return out
 
 
 def _cpu_seconds(pid):
-    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    fields = _stat(pid)
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
 def _alive(pid):
     try:
-        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+        state = _stat(pid)[0]
     except OSError:
         return False
     return state != "Z"

@@ -139,11 +139,13 @@ def _variant_lines(df, variant):
     keys = sorted(first)
 
     def style(rest):
-        if not rest:
-            return "-", 1.5
-        i = keys.index(_key(rest))
-        return LINE_STYLES[i % len(LINE_STYLES)], 1.5 + 1.2 * (i // len(LINE_STYLES))
+        return _nth_style(keys.index(_key(rest))) if rest else ("-", 1.5)
     return [first[k] for k in keys], style
+
+
+def _nth_style(i):
+    """(ls, lw) of the i-th variant line: LINE_STYLES, thicker on each repeat."""
+    return LINE_STYLES[i % len(LINE_STYLES)], 1.5 + 1.2 * (i // len(LINE_STYLES))
 
 
 def _legend(ax, models, lines):
@@ -220,10 +222,7 @@ def _error_vs_n(df, kind, out_dir):
     labels = sorted({label for row_blocks in blocks for label, _ in row_blocks})
 
     def style(label):
-        if not variant:
-            return "-", 1.5
-        i = labels.index(label)
-        return LINE_STYLES[i % len(LINE_STYLES)], 1.5 + 1.2 * (i // len(LINE_STYLES))
+        return _nth_style(labels.index(label)) if variant else ("-", 1.5)
 
     for row, (where, part), row_blocks in zip(axes, rows, blocks):
         for ax, (metric, name) in zip(row, metrics):
