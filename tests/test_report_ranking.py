@@ -102,6 +102,26 @@ def test_a_setting_with_one_value_per_resolution_belongs_to_the_series():
         "eta_factor = 0.01", "eta_factor = 0.02"]
 
 
+def test_a_setting_scaled_with_n_is_the_series_and_its_order_is_fitted_along_it():
+    # a value of its own at every n (a step or a shifting coefficient scaled with n)
+    # is the refinement itself: unlike the switch above, the fit runs along it
+    scaled = [_rec(m, n, e, eta_factor=0.04 / n) for m, k in [("VISC-01", 1.0), ("VISC-03", 0.1)]
+              for n, e in [(10, 1.6e-2 * k), (20, 4e-3 * k), (40, 1e-3 * k)]]
+    (row,) = rank_blocks(scaled).to_dict("records")
+    assert row["n"] == 40
+    assert row["order in dx (best)"] == "VISC-03 2.00 (n 10-40)"
+    # the same series beside a default run at every n (taylor_green_h2's fixed steps
+    # beside its CFL step): not a setting of the suite, but one block per variant,
+    # the scaled one named with its value at each n, as on the suite page
+    default = [_rec(m, n, 4 * e, eta_factor=0.0) for m, n, e, *_ in
+               [(r["model"], r["n"], r["err_eq21"]) for r in scaled]]
+    rows = rank_blocks(scaled + default).to_dict("records")
+    assert [r["block"] for r in rows] == [
+        "eta_factor = 0",
+        "eta_factor per n: 0.004 at n = 10, 0.002 at n = 20, 0.001 at n = 40"]
+    assert [r["order in dx (best)"] for r in rows] == ["VISC-03 2.00 (n 10-40)"] * 2
+
+
 def test_a_model_without_a_result_at_the_ranked_resolution_is_named():
     recs = [_rec("VISC-01", 10, 2e-2), _rec("VISC-01", 20, 1e-2),
             _rec("VISC-03", 10, 1e-3), _rec("VISC-03", 20, 5e-4),

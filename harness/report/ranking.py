@@ -2,7 +2,8 @@
 
 A block is the cases that differ only in the model and the resolution: the other
 case fields that vary in the suite (:func:`.common.varied_params`) are fixed, or
-set once per resolution (:func:`.common.fixed_per_n`, a setting of the series).
+set once per resolution (:func:`.common.fixed_per_n`, a setting of the series, or
+one-resolution variants joined along n by :func:`.common.series_blocks`).
 In each block the models are ranked by the kind's primary error at the finest
 resolution where the most models have a value (:func:`rank_at`), beside the best
 model's convergence order and (the patch test) its cost.  Models within ``TIE``
@@ -22,7 +23,8 @@ from __future__ import annotations
 import pandas as pd
 
 from ..analysis import fit_order
-from .common import fixed_per_n, fmt_param, rank_n, values_along_n, varied_params
+from .common import (fixed_per_n, fmt_param, rank_n, series_blocks, values_along_n,
+                     varied_params)
 
 #: relative difference within which two models count as tied: v <= best (1 + TIE),
 #: the gates' ``tie`` rule.  15 %: the spread of one run's error over round-off-sized
@@ -84,20 +86,31 @@ def ranking_text(at: pd.DataFrame, metric: str, missing=()) -> str:
 
 
 def _blocks(df: pd.DataFrame):
-    """(label, rows, series) per combination of the varied case fields other than the
-    seed and those with one value at each n.  Those are settings of the resolution
-    series (the cylinder's sweep at dx = 0.005 only), as the cavity report treats
-    them; ``series`` names them.  Decided from the records, so a variant whose
-    counterpart at the same n has not run yet counts as a setting until it has."""
+    """(label, rows, series) per block: the combinations of the varied case fields
+    other than the seed and those with one value at each n, joined along n where
+    one-resolution combinations differ in one field (:func:`.common.series_blocks`,
+    as on the suite pages: taylor_green_h2's fixed step per n).  Fields with one
+    value at each n suite-wide are settings of the resolution series (the
+    cylinder's sweep at dx = 0.005 only, taylor_green_shift_law's A per n), as the
+    cavity report treats them; ``series`` names those that change within the
+    block.  Decided from the records, so a variant whose counterpart at the same n
+    has not run yet counts as a setting until it has."""
     varied = [c for c in varied_params(df) if c != "seed"]
     along = [c for c in varied if fixed_per_n(df, c)]
     keys = [c for c in varied if c not in along]
-    groups = ([((), df)] if not keys else
-              df.groupby(df[keys].apply(lambda row: repr(tuple(row)), axis=1), sort=True))
-    for _, g in groups:
-        label = ", ".join(f"{c} = {fmt_param(g[c].iloc[0])}" for c in keys)
+    for label, g in series_blocks(df, keys, fmt=fmt_param):
         series = [c for c in along if g[c].map(repr).nunique() > 1]
         yield label, g, series
+
+
+def _switches(g, series) -> list[str]:
+    """The series settings that hold one value over several resolutions and another
+    elsewhere (the cylinder's sweep, 0 at n = 40-100, 1 at n = 200): a change of
+    method within the series, which an order fit must not cross.  A setting with
+    its own value at every n (a step or a shifting coefficient scaled with n) is
+    the series' refinement itself, and the fit runs along it, as on the suite
+    pages (:func:`.common.orders_block`)."""
+    return [c for c in series if any(len(ns) > 1 for _, ns in values_along_n(g, c))]
 
 
 def _series_text(g, columns) -> str:
@@ -112,8 +125,8 @@ def rank_blocks(records, kind: str | None = None) -> pd.DataFrame:
     left out): the block, the resolution ranked at (:func:`rank_at`), the metric, the
     best model(s), every model's value there best first (and the models without
     one), each best model's order in dx, fitted over its own resolutions that share
-    the ranked n's settings (a series setting that changes along n, named in the
-    block, does not enter a fit), and (patch test only, see ``COST``) its cost
+    the ranked n's settings where a series setting switches along n (named in the
+    block; :func:`_switches`), along the whole series otherwise, and (patch test only, see ``COST``) its cost
     relative to the cheapest model's at that n.  With seeds, each model's median
     over them.  Failed records are left out; empty when nothing can be ranked."""
     ok = [r for r in records if r.get("status") == "ok"]
@@ -143,7 +156,7 @@ def rank_blocks(records, kind: str | None = None) -> pd.DataFrame:
         if at["model"].nunique() < 2:
             continue
         same = per
-        for c in series:
+        for c in _switches(per, series):
             same = same[same[c].map(repr) == at[c].map(repr).iloc[0]]
         orders = []
         for m in tied:
