@@ -588,6 +588,28 @@ def test_bad_config_is_a_clear_error():
         SolverConfig(model="VISC-01", dx=0.1, nu=0.0)
 
 
+def test_a_kernel_wider_than_the_wall_layers_is_a_clear_error():
+    """Every walled case has four wall rows (their LAYERS): a support of more than
+    4 dx would be cut off next to the walls.  h = 2.0 dx with the cubic spline or
+    Wendland C2 (support 2 h = 4 dx) just fits; the quintic (3 h) fits only up to
+    h = 1.33 dx; Taylor-Green, periodic, has no walls to fit."""
+    from harness.cases.base import CaseError
+    from harness.cases.cavity import CavityCase
+    from harness.cases.channel import PoiseuilleCase
+    from harness.cases.hydrostatic import HydrostaticCase
+    from harness.cases.taylor_green import TaylorGreenCase
+
+    for kind in (PoiseuilleCase, HydrostaticCase, CavityCase):
+        kind(model="VISC-01", n=10, kernel="wendland2", h_factor=2.0)
+        kind(model="VISC-01", n=10, kernel="quintic", h_factor=1.3)
+        with pytest.raises(CaseError, match=r"h_factor = 1.4: the quintic kernel's "
+                                            r"support \(4.2 dx\) exceeds the 4 wall layers"):
+            kind(model="VISC-01", n=10, kernel="quintic", h_factor=1.4)
+        with pytest.raises(CaseError, match="h_factor = 2.1"):
+            kind(model="VISC-01", n=10, kernel="cubic", h_factor=2.1)
+    TaylorGreenCase(model="VISC-01", n=10, kernel="quintic", h_factor=2.0)
+
+
 def test_probe_interpolates_a_linear_field():
     n = 20
     state = taylor_green_state(n)

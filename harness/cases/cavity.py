@@ -33,7 +33,8 @@ from ..openfoam.metrics import extremum, finest_reference, openfoam_deviation
 from ..openfoam.spec import CYLINDER_CENTRE, CYLINDER_RADIUS
 from ..reference import GHIA_RE, ghia_profile
 from .base import id_neutral, require
-from .isph_common import ISPHCase, config_for, initial_state, run_solver, solver_metrics, thin
+from .isph_common import (ISPHCase, config_for, initial_state, require_wall_support,
+                          run_solver, solver_metrics, thin)
 
 LAYERS = 4
 #: the start-up is not a steady state: no steady time before this
@@ -113,6 +114,7 @@ class CavityCase(ISPHCase):
 
     def __post_init__(self):
         super().__post_init__()
+        require_wall_support(self, LAYERS)
         require(self.re > 0, "re", self.re, "must be > 0")
         require(self.steady_tol > 0, "steady_tol", self.steady_tol, "must be > 0")
         require(self.checkpoint_every >= 0, "checkpoint_every", self.checkpoint_every,

@@ -19,7 +19,8 @@ import numpy as np
 from .. import particles
 from ..isph.mirror import BoxWalls
 from .base import require
-from .isph_common import ISPHCase, config_for, initial_state, run_solver, solver_metrics
+from .isph_common import (ISPHCase, config_for, initial_state, require_wall_support,
+                          run_solver, solver_metrics)
 
 LAYERS = 4
 
@@ -44,6 +45,7 @@ class HydrostaticCase(ISPHCase):
 
     def __post_init__(self):
         super().__post_init__()
+        require_wall_support(self, LAYERS)
         require(self.start in ("rest", "impulsive"), "start", self.start,
                 "'rest' (hydrostatic pressure at t = 0) or 'impulsive' (p = 0 at t = 0)")
 

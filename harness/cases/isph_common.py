@@ -88,6 +88,20 @@ def validate_common(case):
             "the walls are solved for (use 0)")
 
 
+def require_wall_support(case, layers):
+    """The case's kernel support fits in its ``layers`` rows of wall particles: a fluid
+    particle at dx / 2 from the wall reaches ``support - dx / 2`` into it, and the rows
+    lie at depths dx / 2 ... (layers - 1/2) dx.  A wider kernel (h_factor 2.0 with the
+    quintic's 3 h, say) would sum over a truncated support next to the walls, which no
+    wall condition corrects."""
+    from ..kernels import support_radius
+
+    reach = support_radius(case.kernel, case.h_factor)   # in dx, since h = h_factor dx
+    require(reach <= layers + 1e-12, "h_factor", case.h_factor,
+            f"the {case.kernel} kernel's support ({reach:g} dx) exceeds the "
+            f"{layers} wall layers of this case")
+
+
 def config_for(case, *, nu, u_ref, gravity=(0.0, 0.0), period=()):
     return SolverConfig(model=case.model, dx=1.0 / case.n, nu=nu, kernel=case.kernel,
                         h_factor=case.h_factor, dt=case.dt or None, u_ref=u_ref,
