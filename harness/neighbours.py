@@ -27,6 +27,9 @@ from numba import njit, prange
 
 #: cells per support radius (see find_neighbours)
 REACH = 2
+#: the shortest periodic length, in search radii, the periodic scan can take: a cell
+#: row wraps into at most two runs and no particle meets another's two images
+MIN_PERIOD_RADII = 2.5
 
 
 @dataclass(frozen=True)
@@ -286,8 +289,9 @@ def _period(period, dim, radius):
     p = np.asarray(period, dtype=float).ravel()
     if p.size != dim or np.any(p < 0) or not np.isfinite(p).all():
         raise ValueError(f"period must be {dim} non-negative lengths (0 = open), got {period!r}")
-    if np.any((p > 0) & (p < 2.5 * radius)):
-        raise ValueError(f"periodic length {p[p > 0].min()} is shorter than 2.5 x the "
+    if np.any((p > 0) & (p < MIN_PERIOD_RADII * radius)):
+        raise ValueError(f"periodic length {p[p > 0].min()} is shorter than "
+                         f"{MIN_PERIOD_RADII} x the "
                          f"radius {radius}")
     per[:dim] = p
     return per

@@ -600,14 +600,38 @@ def test_a_kernel_wider_than_the_wall_layers_is_a_clear_error():
     from harness.cases.taylor_green import TaylorGreenCase
 
     for kind in (PoiseuilleCase, HydrostaticCase, CavityCase):
-        kind(model="VISC-01", n=10, kernel="wendland2", h_factor=2.0)
-        kind(model="VISC-01", n=10, kernel="quintic", h_factor=1.3)
+        kind(model="VISC-01", n=20, kernel="wendland2", h_factor=2.0)
+        kind(model="VISC-01", n=20, kernel="quintic", h_factor=1.3)
         with pytest.raises(CaseError, match=r"h_factor = 1.4: the quintic kernel's "
                                             r"support \(4.2 dx\) exceeds the 4 wall layers"):
-            kind(model="VISC-01", n=10, kernel="quintic", h_factor=1.4)
+            kind(model="VISC-01", n=20, kernel="quintic", h_factor=1.4)
         with pytest.raises(CaseError, match="h_factor = 2.1"):
-            kind(model="VISC-01", n=10, kernel="cubic", h_factor=2.1)
-    TaylorGreenCase(model="VISC-01", n=10, kernel="quintic", h_factor=2.0)
+            kind(model="VISC-01", n=20, kernel="cubic", h_factor=2.1)
+    TaylorGreenCase(model="VISC-01", n=20, kernel="quintic", h_factor=2.0)
+
+
+def test_a_periodic_box_shorter_than_the_search_needs_is_a_clear_error():
+    """The periodic search needs the box to hold 2.5 search radii (support + skin):
+    at h = 2.0 dx that is n >= 11 (4.2 dx); the solver raised it as a ValueError at
+    set-up, a failed record, until the case said so at load time."""
+    from harness.cases.base import CaseError
+    from harness.cases.channel import CouetteCase
+    from harness.cases.taylor_green import TaylorGreenCase
+
+    def solver(case):  # the solver's set-up runs the periodic search once
+        if isinstance(case, CouetteCase):
+            cfg, state, _ = case.setup()
+        else:
+            cfg = case.config()
+            state = case.initial_flow(cfg)
+        return Solver(cfg, state)
+
+    for kind in (CouetteCase, TaylorGreenCase):
+        solver(kind(model="VISC-01", n=11, kernel="wendland2", h_factor=2.0))
+        solver(kind(model="VISC-01", n=10, kernel="cubic", h_factor=1.3))
+        with pytest.raises(CaseError, match=r"n = 10: the periodic length 1 is shorter than "
+                                            r"2.5 neighbour radii \(4.2 dx\).*use n >= 11"):
+            kind(model="VISC-01", n=10, kernel="wendland2", h_factor=2.0)
 
 
 def test_probe_interpolates_a_linear_field():

@@ -25,8 +25,8 @@ import numpy as np
 from .. import particles
 from ..isph.mirror import BoxWalls
 from .base import require
-from .isph_common import (ISPHCase, config_for, initial_state, require_wall_support,
-                          run_solver, solver_metrics)
+from .isph_common import (ISPHCase, config_for, initial_state, require_period_fits,
+                          require_wall_support, run_solver, solver_metrics)
 
 LAYERS = 4
 TIMES = (0.1, 0.2, 1.0)
@@ -62,6 +62,7 @@ class _ChannelCase(ISPHCase):
     def __post_init__(self):
         super().__post_init__()
         require_wall_support(self, LAYERS)
+        require_period_fits(self)
         require(self.t_end >= max(TIMES), "t_end", self.t_end,
                 f"must reach the last sampling time {max(TIMES)}")
 

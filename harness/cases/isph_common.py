@@ -102,6 +102,23 @@ def require_wall_support(case, layers):
             f"{layers} wall layers of this case")
 
 
+def require_period_fits(case, length=1.0):
+    """The periodic length takes the neighbour search's radius (kernel support plus the
+    solver's skin) :data:`~harness.neighbours.MIN_PERIOD_RADII` times, which a coarse n
+    with a wide kernel does not (n = 10 at h = 2.0 dx: radius 0.42 in a box of 1)."""
+    import math
+
+    from ..kernels import support_radius
+    from ..neighbours import MIN_PERIOD_RADII
+
+    radii = support_radius(case.kernel, case.h_factor) + SolverConfig.skin  # in dx
+    smallest = math.ceil(MIN_PERIOD_RADII * radii / length - 1e-9)
+    require(case.n >= smallest, "n", case.n,
+            f"the periodic length {length:g} is shorter than {MIN_PERIOD_RADII} neighbour "
+            f"radii ({radii:g} dx) with the {case.kernel} kernel at h_factor = "
+            f"{case.h_factor:g}; use n >= {smallest}")
+
+
 def config_for(case, *, nu, u_ref, gravity=(0.0, 0.0), period=()):
     return SolverConfig(model=case.model, dx=1.0 / case.n, nu=nu, kernel=case.kernel,
                         h_factor=case.h_factor, dt=case.dt or None, u_ref=u_ref,

@@ -24,7 +24,8 @@ import numpy as np
 from .. import particles
 from ..isph import Solver
 from .base import id_neutral, require
-from .isph_common import ISPHCase, config_for, initial_state, run_solver, solver_metrics, thin
+from .isph_common import (ISPHCase, config_for, initial_state, require_period_fits, run_solver,
+                          solver_metrics, thin)
 
 
 DENSITY_REFS = ("initial", "lattice")
@@ -64,6 +65,7 @@ class TaylorGreenCase(ISPHCase):
 
     def __post_init__(self):
         super().__post_init__()
+        require_period_fits(self)
         require(self.re > 0, "re", self.re, "must be > 0")
         require(0 <= self.amplitude <= 1, "amplitude", self.amplitude, "must lie in [0, 1]")
         # a periodic box has no walls: another value would be a new case id for the
