@@ -72,6 +72,22 @@ def test_visc01_on_lattice_is_the_lattice_moment_times_lap(dim, n):
     assert np.abs(-trace / dim - 1).max() < 0.03
 
 
+@pytest.mark.parametrize("kernel,c,excess", [("cubic", 1.3, 1.04e-2), ("cubic", 2.0, -1.03e-3),
+                                               ("wendland2", 1.3, -2.62e-2),
+                                               ("wendland2", 2.0, -9.5e-4)])
+def test_visc01_lattice_sum_on_a_quadratic_against_h(kernel, c, excess):
+    """VISC-01's Laplacian of a quadratic on a 2D lattice is -tr(M)/2 times the exact one
+    (test above), independent of n.  The values of suites/poiseuille_h2.toml's comment:
+    +1.04 % at h = 1.3 dx (the Poiseuille plateau of poiseuille.toml), -0.10 % at
+    h = 2.0 dx with the cubic spline, -0.095 % with Wendland C2 (-2.6 % at 1.3 dx).
+    Bounds: each within 3 % of its own value, the sign included."""
+    for n in (20, 40):
+        pos, inside, dx, h = make_lattice(n, 2, c=c, kernel=kernel)
+        trace = op.moment_trace(pos, dx**2, h, kernel=kernel, targets=inside)[inside]
+        got = -trace / 2 - 1
+        assert np.allclose(got, excess, rtol=0.03), (n, got.min(), got.max())
+
+
 @pytest.mark.parametrize("dim,n", [(2, 20), (3, 8)])
 def test_visc03_equals_visc04_on_uniform_lattice(dim, n):
     # Section 4.4: identical on a uniform distribution, for any field
