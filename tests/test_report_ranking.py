@@ -113,13 +113,23 @@ def test_a_setting_scaled_with_n_is_the_series_and_its_order_is_fitted_along_it(
     # the same series beside a default run at every n (taylor_green_h2's fixed steps
     # beside its CFL step): not a setting of the suite, but one block per variant,
     # the scaled one named with its value at each n, as on the suite page
-    default = [_rec(m, n, 4 * e, eta_factor=0.0) for m, n, e, *_ in
-               [(r["model"], r["n"], r["err_eq21"]) for r in scaled]]
+    default = [_rec(r["model"], r["n"], 4 * r["err_eq21"], eta_factor=0.0) for r in scaled]
     rows = rank_blocks(scaled + default).to_dict("records")
     assert [r["block"] for r in rows] == [
         "eta_factor = 0",
         "eta_factor per n: 0.004 at n = 10, 0.002 at n = 20, 0.001 at n = 40"]
     assert [r["order in dx (best)"] for r in rows] == ["VISC-03 2.00 (n 10-40)"] * 2
+
+
+def test_records_without_a_varied_field_keep_their_block():
+    # a field older records lack is NaN in the frame: their rows are a block of their
+    # own, not dropped by the grouping (as the index did before 2026-12-22's fix)
+    recs = [_rec(m, n, e * k, **extra) for extra in ({}, {"eta_factor": 0.02})
+            for m, k in [("VISC-01", 1.0), ("VISC-03", 0.1)]
+            for n, e in [(10, 4e-2), (20, 1e-2)]]
+    rows = rank_blocks(recs).to_dict("records")
+    assert [r["block"] for r in rows] == ["eta_factor = 0.02", "eta_factor = nan"]
+    assert [r["order in dx (best)"] for r in rows] == ["VISC-03 2.00 (n 10-20)"] * 2
 
 
 def test_a_model_without_a_result_at_the_ranked_resolution_is_named():

@@ -182,11 +182,13 @@ def series_blocks(df, keys, fmt=str):
     steps, 0.0065 at 50^2, 0.0021125 at 100^2, ...), as :func:`fixed_per_n` finds
     such settings for a whole suite.  The label then gives that key's value at each
     n.  Without this every point of such a series is a block of its own, with no
-    order and no comparison along n.  ``fmt`` formats the values of the labels."""
+    order and no comparison along n.  ``fmt`` formats the values of the labels.  A
+    record without a value of a key (a field older records lack) keeps its rows in
+    a block of its own rather than being dropped."""
     if not keys:
         return [("", df)]
     groups = [(dict(zip(keys, k if isinstance(k, tuple) else (k,))), g)
-              for k, g in df.groupby(keys, sort=True)]
+              for k, g in df.groupby(keys, sort=True, dropna=False)]
     merged, used = [], set()
     for column in keys:
         others = [c for c in keys if c != column]
