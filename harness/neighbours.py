@@ -291,8 +291,7 @@ def _period(period, dim, radius):
         raise ValueError(f"period must be {dim} non-negative lengths (0 = open), got {period!r}")
     if np.any((p > 0) & (p < MIN_PERIOD_RADII * radius)):
         raise ValueError(f"periodic length {p[p > 0].min()} is shorter than "
-                         f"{MIN_PERIOD_RADII} x the "
-                         f"radius {radius}")
+                         f"{MIN_PERIOD_RADII} x the radius {radius}")
     per[:dim] = p
     return per
 

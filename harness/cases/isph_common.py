@@ -1,6 +1,7 @@
 """What the ISPH verification cases share: solver set-up, checkpoints, metrics."""
 from __future__ import annotations
 
+import math
 import os
 from dataclasses import dataclass
 from pathlib import Path
@@ -12,6 +13,8 @@ from ..isph import FlowState, Solver, SolverConfig
 from ..isph.config import (ALPHA_SCALINGS, DIVERGENCES, WALL_GHOSTS, WALL_PREDICTIONS,
                            WALL_PRESSURES)
 from ..isph.shifting import CARRY_ORDERS
+from ..kernels import support_radius
+from ..neighbours import MIN_PERIOD_RADII
 from .base import case_id, id_neutral, require
 
 def checkpoint_dir() -> Path:
@@ -94,8 +97,6 @@ def require_wall_support(case, layers):
     lie at depths dx / 2 ... (layers - 1/2) dx.  A wider kernel (h_factor 2.0 with the
     quintic's 3 h, say) would sum over a truncated support next to the walls, which no
     wall condition corrects."""
-    from ..kernels import support_radius
-
     reach = support_radius(case.kernel, case.h_factor)   # in dx, since h = h_factor dx
     require(reach <= layers + 1e-12, "h_factor", case.h_factor,
             f"the {case.kernel} kernel's support ({reach:g} dx) exceeds the "
@@ -106,11 +107,6 @@ def require_period_fits(case, length=1.0):
     """The periodic length takes the neighbour search's radius (kernel support plus the
     solver's skin) :data:`~harness.neighbours.MIN_PERIOD_RADII` times, which a coarse n
     with a wide kernel does not (n = 10 at h = 2.0 dx: radius 0.42 in a box of 1)."""
-    import math
-
-    from ..kernels import support_radius
-    from ..neighbours import MIN_PERIOD_RADII
-
     radii = support_radius(case.kernel, case.h_factor) + SolverConfig.skin  # in dx
     smallest = math.ceil(MIN_PERIOD_RADII * radii / length - 1e-9)
     require(case.n >= smallest, "n", case.n,

@@ -126,8 +126,8 @@ def rank_blocks(records, kind: str | None = None) -> pd.DataFrame:
     best model(s), every model's value there best first (and the models without
     one), each best model's order in dx, fitted over its own resolutions that share
     the ranked n's settings where a series setting switches along n (named in the
-    block; :func:`_switches`), along the whole series otherwise, and (patch test only, see ``COST``) its cost
-    relative to the cheapest model's at that n.  With seeds, each model's median
+    block; :func:`_switches`), along the whole series otherwise, and (patch test
+    only, see ``COST``) its cost relative to the cheapest model's at that n.  With seeds, each model's median
     over them.  Failed records are left out; empty when nothing can be ranked."""
     ok = [r for r in records if r.get("status") == "ok"]
     columns = ["block", "n", "metric", "best", "ranking", "order in dx (best)",
