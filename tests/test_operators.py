@@ -358,20 +358,16 @@ def test_periodic_box_without_ghosts(model, amplitude):
 
 def _taylor_green_mode_scale(model, n, amplitude=0.0, seed=1, h_factor=1.3):
     """lap u projected on -8 pi^2 u for the Taylor-Green mode on a periodic n^2 box:
-    the factor by which the model's viscous term speeds up the decay."""
+    the factor by which the model's viscous term speeds up the decay (the Taylor-Green
+    case's end-of-run diagnostic, here on the lattice or a perturbed one)."""
     from harness import particles
-    from harness.kernels import support_radius
-    from harness.neighbours import find_neighbours
+    from harness.cases.taylor_green import viscous_term_error
 
     dx, h = 1.0 / n, h_factor / n
     pos, _ = particles.lattice(n, 2, pad=0)
     if amplitude:
         pos = particles.perturb(pos, dx, amplitude, seed=seed) % 1.0
-    u = -np.cos(2 * np.pi * pos[:, 0]) * np.sin(2 * np.pi * pos[:, 1])
-    exact = -8 * np.pi**2 * u
-    nb = find_neighbours(pos, support_radius("cubic", h), period=(1.0, 1.0))
-    lap = op.laplacian(model, pos, u, dx**2, h, neighbours=nb)
-    return float(lap @ exact / (exact @ exact))
+    return 1.0 + viscous_term_error(model, pos, dx**2, h)
 
 
 def test_visc01_keeps_its_lattice_sum_excess_on_the_taylor_green_mode():

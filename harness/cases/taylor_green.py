@@ -6,6 +6,15 @@ e^{2bt}.  Metrics: the decay rate fitted to log KE(t) against b, and the L1
 velocity error sum|u - u_exact| / sum|u_exact| at t_end (particles compared
 with the exact field at their own positions).
 
+Two diagnostics of where that error comes from, at t_end (:func:`mode_errors`,
+:func:`viscous_term_error`): the L1 error split into the vortex's amplitude
+(the velocity's projection on the exact mode) and what is left beside it; and
+the model's viscous term of the exact mode evaluated on the particles as the
+flow has left them, against the exact -8 pi^2 u.  That last number is the
+patch test on the flow's own layout: a model whose discrete Laplacian is off
+there by a fixed fraction decays the vortex too slowly or too fast by that
+fraction at every resolution.
+
 ``density_ref``: the reference of Eq. 13's density term, rho*/rho_0.  "initial"
 (the default) takes each particle's summation density at t = 0, so a disordered
 start keeps its disorder as the target and the density term pulls particles back
@@ -21,8 +30,10 @@ from typing import ClassVar
 
 import numpy as np
 
-from .. import particles
+from .. import operators, particles
 from ..isph import Solver
+from ..kernels import support_radius
+from ..neighbours import find_neighbours
 from .base import id_neutral, require
 from .isph_common import (ISPHCase, config_for, initial_state, require_period_fits, run_solver,
                           solver_metrics, thin)
@@ -44,6 +55,34 @@ def exact_velocity(pos, t, re, u0=1.0):
     e = u0 * math.exp(b * t)
     return np.stack([-e * np.cos(2 * np.pi * x) * np.sin(2 * np.pi * y),
                      e * np.sin(2 * np.pi * x) * np.cos(2 * np.pi * y)], axis=1)
+
+
+def mode_errors(velocity, exact):
+    """The velocity error split along the exact mode: (amplitude, residual L1).
+
+    ``amplitude`` is a in u = (1 + a) u_exact + r with r orthogonal to u_exact
+    (sum over particles and components): the decay's share of the error, signed
+    (> 0: the vortex kept too much energy).  ``residual L1`` is sum|r| / sum|u_exact|,
+    the error that is not a scaling of the mode (noise, distortion)."""
+    err = velocity - exact
+    a = float((err * exact).sum() / (exact * exact).sum())
+    return a, float(np.abs(err - a * exact).sum() / np.abs(exact).sum())
+
+
+def viscous_term_error(model, pos, volume, h, kernel="cubic", eta=None, re=100.0,
+                       period=(1.0, 1.0)):
+    """The model's Laplacian of the Taylor-Green mode on the particles ``pos``,
+    projected on the exact -8 pi^2 u, minus 1 (signed; > 0: too strong).  On the
+    lattice this is the model's lattice-sum error on the vortex
+    (tests/test_operators.py::_taylor_green_mode_scale); after a run, the same on
+    the layout the flow and the shifting produced.  The mode's amplitude does not
+    matter (the operators are linear), so it is taken at t = 0; ``eta`` None: the
+    operators' default."""
+    u = exact_velocity(pos, 0.0, re)
+    nb = find_neighbours(pos, support_radius(kernel, h), period=period)
+    lap = operators.laplacian(model, pos, u, volume, h, kernel=kernel, eta=eta, neighbours=nb)
+    target = -8.0 * math.pi**2 * u
+    return float((lap * target).sum() / (target * target).sum() - 1.0)
 
 
 #: steps between checkpoints (rounded down to a multiple of the AMG rebuild interval,
@@ -115,6 +154,7 @@ class TaylorGreenCase(ISPHCase):
         rate = float(np.polyfit(t, np.log(ke), 1)[0] / 2.0)
         exact = exact_velocity(st.pos, st.t, self.re)
         l1 = float(np.abs(st.velocity - exact).sum() / np.abs(exact).sum())
+        amplitude, residual = mode_errors(st.velocity, exact)
         ke_exact = 0.5 * dx * dx * (exact_velocity(pos, 0, self.re) ** 2).sum() \
             * np.exp(2 * b * t)
         return {
@@ -123,6 +163,10 @@ class TaylorGreenCase(ISPHCase):
             "decay_rate_exact": b,
             "decay_rate_error": abs(rate / b - 1.0),
             "l1_velocity_error": l1,
+            "amplitude_error_final": amplitude,
+            "l1_residual_error_final": residual,
+            "viscous_term_error_final": viscous_term_error(
+                cfg.model, st.pos, solver.volume, solver.h, cfg.kernel, cfg.eta, self.re),
             "series_t": thin(t),
             "series_ke": thin(ke),
             "series_ke_exact": thin(ke_exact),

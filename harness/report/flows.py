@@ -44,6 +44,16 @@ PEERS = {"taylor_green": "PySPH's ISPH scheme (shifting every step): 50^2 decay-
                          "error 0.7 %, L1 3.0 %, 11 s; 100^2 0.2 %, 0.47 %, 148 s."}
 
 
+#: per kind: signed diagnostics tabulated beside the metrics, not plotted or fitted
+#: (a signed error changes sign along n; see harness.cases.taylor_green)
+DIAGNOSTICS = {
+    "taylor_green": [("amplitude_error_final", "amplitude error at t_end (signed)"),
+                     ("l1_residual_error_final", "L1 error beside the amplitude at t_end"),
+                     ("viscous_term_error_final",
+                      "viscous-term error on the final particles (signed)")],
+}
+
+
 EXTRA = [("solver_wall_s", "solver wall time (s)"), ("time_per_step_s", "time per step (s)"),
          ("time_cpu_per_step_s", "CPU per step (s)"),
          ("shift_number", "shift diffusion number A U dt / h"),
@@ -54,7 +64,7 @@ def _study_table(df, kind, group_cols):
     """Parameters varied: one row per case, one column per metric."""
     several = df["model"].nunique() > 1
     index = [c for c in ["n"] + (["model"] if several else []) + group_cols if c in df]
-    cols = [(m, name) for m, name in METRICS[kind] + EXTRA
+    cols = [(m, name) for m, name in METRICS[kind] + DIAGNOSTICS.get(kind, []) + EXTRA
             if m in df and df[m].notna().any()]
     table = df.sort_values(index)
     labels = [table[c].map(fmt_param) for c in index]
@@ -77,7 +87,7 @@ def _tables(df, kind):
         return _study_table(df, kind, group_cols)
     for label, g in series_blocks(df, group_cols):
         cols = {}
-        for metric, name in METRICS[kind] + EXTRA:
+        for metric, name in METRICS[kind] + DIAGNOSTICS.get(kind, []) + EXTRA:
             if metric in g and g[metric].notna().any():
                 cols[name] = g.pivot_table(index="n", columns="model", values=metric,
                                            aggfunc="first")
