@@ -21,6 +21,13 @@ Each gate type takes a ``metric`` (a record column) and a ``where`` filter
   whose rank value is within ``tie`` of the best counts as best, and each of
   them must pass: a ranking inside the run-to-run spread is not a ranking.
 
+Every type also takes ``median_over`` (a list of case fields, e.g. ``["seed"]``):
+the gate then sees one row per ensemble, the records that differ only in those
+fields, holding the median of its metrics.  For a flow whose result moves with
+round-off-sized changes of the start (Taylor-Green on the lattice,
+suites/taylor_green_spread.toml), one run is one draw; the median of several is
+what a threshold can be compared with.
+
 A gate with no matching records fails (a gate that cannot see anything
 must not pass), and so does one where a matching record lacks the metric.
 Given the suite's cases (``expected``, see :func:`expected_frame`), a gate
@@ -31,6 +38,8 @@ series must still be complete).  A convergence series with a hole must not
 pass on the points that are left.
 """
 from __future__ import annotations
+
+import dataclasses
 
 import numpy as np
 import pandas as pd
@@ -56,8 +65,13 @@ GATE_TYPES = {
 }
 
 
+#: optional keys of every gate type
+COMMON_OPTIONAL = {"median_over": list}
+
+
 def check_gate_spec(gtype: str, params: dict) -> None:
     required, optional = GATE_TYPES[gtype]
+    optional = {**optional, **COMMON_OPTIONAL}
     for key, typ in required.items():
         if key not in params:
             raise GateError(f"missing key {key!r} for type {gtype!r}")
@@ -78,6 +92,36 @@ def check_gate_spec(gtype: str, params: dict) -> None:
                         "(restrict the candidates with rank_where)")
     if params.get("tie", 0.0) < 0:
         raise GateError(f"tie = {params['tie']!r}: expected >= 0")
+    if "median_over" in params:
+        over = params["median_over"]
+        if not over or not all(isinstance(f, str) for f in over):
+            raise GateError(f"median_over = {over!r}: expected a list of case fields")
+        for f in over:
+            if f in ("n", "model"):
+                raise GateError(f"median_over: {f!r} is what a gate compares across; "
+                                "a median over it is not an ensemble")
+
+
+def _medians(df, over):
+    """One row per ensemble (the records equal in every case field but ``over``):
+    the case fields of its first record, every other numeric column's median, and
+    ``ensemble_size``."""
+    from .cases import KINDS
+
+    fields = {f.name for kind in df["kind"].dropna().unique() if kind in KINDS
+              for f in dataclasses.fields(KINDS[kind])} if "kind" in df else set()
+    keys = [c for c in df.columns if (c in fields or c == "kind") and c not in over]
+    unknown = [f for f in over if f not in df]
+    if unknown or df.empty:
+        return df.iloc[0:0] if unknown else df
+    ensemble = df[keys].astype(str).agg("|".join, axis=1)
+    numeric = [c for c in df.columns if c not in keys and c not in over
+               and pd.api.types.is_numeric_dtype(df[c])]
+    first = df.groupby(ensemble, sort=False)[keys].first()
+    med = df.groupby(ensemble, sort=False)[numeric].median()
+    out = first.join(med)
+    out["ensemble_size"] = df.groupby(ensemble, sort=False).size()
+    return out.reset_index(drop=True)
 
 
 def _groups(df, by):
@@ -198,6 +242,18 @@ def evaluate(gate, df: pd.DataFrame, expected: pd.DataFrame | None = None) -> di
     ``expected``: the suite's cases (:func:`expected_frame`); without it the
     gate sees only the records it is given."""
     result = {"name": gate.name, "type": gate.type, "why": gate.why}
+    over = gate.params.get("median_over")
+    if over:
+        out = _evaluate_type(gate, _medians(df, over), result, expected)
+        sizes = _medians(select(df, gate.params.get("where")), over).get("ensemble_size")
+        size = ("" if sizes is None or sizes.empty else
+                f" ({sizes.min()}-{sizes.max()} records each)" if sizes.min() != sizes.max()
+                else f" ({sizes.min()} records each)")
+        return {**out, "detail": f"median over {', '.join(over)}{size}: {out['detail']}"}
+    return _evaluate_type(gate, df, result, expected)
+
+
+def _evaluate_type(gate, df, result, expected):
     if gate.type == "best_decreasing":
         return _best_decreasing(df, gate, result, expected)
     out = _evaluate(gate, df, result)
