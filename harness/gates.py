@@ -244,8 +244,9 @@ def evaluate(gate, df: pd.DataFrame, expected: pd.DataFrame | None = None) -> di
     result = {"name": gate.name, "type": gate.type, "why": gate.why}
     over = gate.params.get("median_over")
     if over:
-        out = _evaluate_type(gate, _medians(df, over), result, expected)
-        sizes = _medians(select(df, gate.params.get("where")), over).get("ensemble_size")
+        reduced = _medians(df, over)
+        out = _evaluate_type(gate, reduced, result, expected)
+        sizes = select(reduced, gate.params.get("where")).get("ensemble_size")
         size = ("" if sizes is None or sizes.empty else
                 f" ({sizes.min()}-{sizes.max()} records each)" if sizes.min() != sizes.max()
                 else f" ({sizes.min()} records each)")
