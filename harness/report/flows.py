@@ -60,12 +60,16 @@ EXTRA = [("solver_wall_s", "solver wall time (s)"), ("time_per_step_s", "time pe
          ("shift_clipped_mean", "fraction of shifts at the clip")]
 
 
+def _columns(kind):
+    """(column, label) of a kind's tables: its metrics, diagnostics, then EXTRA."""
+    return METRICS[kind] + DIAGNOSTICS.get(kind, []) + EXTRA
+
+
 def _study_table(df, kind, group_cols):
     """Parameters varied: one row per case, one column per metric."""
     several = df["model"].nunique() > 1
     index = [c for c in ["n"] + (["model"] if several else []) + group_cols if c in df]
-    cols = [(m, name) for m, name in METRICS[kind] + DIAGNOSTICS.get(kind, []) + EXTRA
-            if m in df and df[m].notna().any()]
+    cols = [(m, name) for m, name in _columns(kind) if m in df and df[m].notna().any()]
     table = df.sort_values(index)
     labels = [table[c].map(fmt_param) for c in index]
     table = table.set_index(labels)[[m for m, _ in cols]]
@@ -87,7 +91,7 @@ def _tables(df, kind):
         return _study_table(df, kind, group_cols)
     for label, g in series_blocks(df, group_cols):
         cols = {}
-        for metric, name in METRICS[kind] + DIAGNOSTICS.get(kind, []) + EXTRA:
+        for metric, name in _columns(kind):
             if metric in g and g[metric].notna().any():
                 cols[name] = g.pivot_table(index="n", columns="model", values=metric,
                                            aggfunc="first")
