@@ -100,7 +100,8 @@ def load_suite(path) -> Suite:
     if not isinstance(description, str):
         raise SuiteError(f"{where}: description must be a string")
     cases = _expand_cases(where, KINDS[kind], data.get("defaults", {}), data.get("cases"))
-    gates = _gates(where, data.get("gates", []))
+    gates = _gates(where, data.get("gates", []),
+                   [f.name for f in dataclasses.fields(KINDS[kind])], kind)
     return Suite(name, kind, description, str(path), tuple(cases), tuple(gates))
 
 
@@ -149,7 +150,9 @@ def _expand_cases(where, cls, defaults, blocks):
     return cases
 
 
-def _gates(where, specs):
+def _gates(where, specs, fields, kind):
+    """The suite's [[gates]]; ``fields`` are its kind's case fields, the only
+    fields a ``median_over`` can take the median over."""
     if not isinstance(specs, list):
         raise SuiteError(f"{where}: gates must be an array of tables ([[gates]])")
     gates, names = [], set()
@@ -171,5 +174,10 @@ def _gates(where, specs):
             check_gate_spec(spec["type"], params)
         except GateError as exc:
             raise SuiteError(f"{where}: {label} ({spec['name']}): {exc}") from None
+        unknown = [f for f in params.get("median_over", []) if f not in fields]
+        if unknown:
+            raise SuiteError(f"{where}: {label} ({spec['name']}): median_over: "
+                             f"{unknown[0]!r} is not a case field of kind {kind!r} "
+                             f"(fields: {', '.join(fields)})")
         gates.append(Gate(spec["name"], spec["type"], spec["why"], params))
     return gates

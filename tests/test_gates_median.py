@@ -99,6 +99,7 @@ def test_a_median_gate_fails_while_a_seed_has_not_run(tmp_path):
     ('["n"]', "median_over: 'n' is what a gate compares across"),
     ('"seed"', "median_over = 'seed': expected list"),
     ("[]", "median_over = \\[\\]: expected a list of case fields"),
+    ('["sed"]', "median_over: 'sed' is not a case field of kind 'taylor_green'"),
 ])
 def test_a_malformed_median_over_is_a_suite_error(tmp_path, value, message):
     path = tmp_path / "s.toml"
