@@ -4,11 +4,13 @@ mode on the particles the run ends with."""
 import math
 
 import numpy as np
+import pandas as pd
 import pytest
 
 from harness import particles
-from harness.cases.taylor_green import (TaylorGreenCase, exact_velocity, mode_errors,
-                                        viscous_term_error)
+from harness.cases.taylor_green import (TaylorGreenCase, decay_rate_error, exact_velocity,
+                                        mode_errors, viscous_term_error)
+from harness.report.flows import _derived
 
 
 def test_mode_errors_split_a_scaled_mode_from_what_is_beside_it():
@@ -42,3 +44,41 @@ def test_the_run_records_its_models_viscous_term_on_its_final_particles():
                    record["l1_velocity_error"])
     assert abs(rest - abs(a)) * (1 - 1e-9) <= l1 * (1 + 1e-9) and l1 <= (abs(a) + rest) * (1 + 1e-9)
     assert math.isfinite(a) and rest >= 0
+
+
+def _two_rate_series(e_early, e_late, re=100.0, kink=1.0):
+    """KE(t) on [0, 2] decaying at b (1 + e_early) until ``kink``, then at
+    b (1 + e_late), continuous at the kink."""
+    b = -8.0 * math.pi**2 / re
+    t = np.linspace(0.0, 2.0, 401)
+    log_amp = np.where(t < kink, b * (1 + e_early) * t,
+                       b * (1 + e_early) * kink + b * (1 + e_late) * (t - kink))
+    return t, np.exp(2.0 * log_amp)
+
+
+def test_decay_rate_error_is_signed_and_its_window_chooses_the_phase():
+    """One rate throughout: the fit returns its error with its sign, whatever the
+    window.  A fast start (+2 %) and a slow end (-0.5 %): the whole-run fit lands
+    between them, the fit over the second half returns the end's -0.5 % exactly."""
+    t, ke = _two_rate_series(0.004, 0.004)
+    assert decay_rate_error(t, ke, 100.0) == pytest.approx(0.004, abs=1e-12)
+    t, ke = _two_rate_series(-0.003, -0.003)
+    assert decay_rate_error(t, ke, 100.0, 1.0) == pytest.approx(-0.003, abs=1e-12)
+    t, ke = _two_rate_series(0.02, -0.005)
+    whole = decay_rate_error(t, ke, 100.0)
+    assert -0.005 + 1e-3 < whole < 0.02 - 1e-3
+    assert decay_rate_error(t, ke, 100.0, 1.0) == pytest.approx(-0.005, abs=1e-12)
+
+
+def test_the_report_derives_the_late_fit_for_records_written_without_it():
+    """A record from before decay_rate_error_late was recorded gets it from its
+    kinetic-energy series; one that has it keeps its own value; both get the signed
+    whole-run error from decay_rate / decay_rate_exact."""
+    b = -8.0 * math.pi**2 / 100.0
+    t, ke = _two_rate_series(0.02, -0.005)
+    old = {"decay_rate": b * 1.01, "decay_rate_exact": b, "series_t": list(t),
+           "series_ke": list(ke), "re": 100.0, "t_end": 2.0}
+    new = {**old, "decay_rate": b * 0.99, "decay_rate_error_late": 0.123}
+    df = _derived(pd.DataFrame([old, new]), "taylor_green")
+    assert df["decay_rate_error_late"].tolist() == pytest.approx([-0.005, 0.123], abs=1e-12)
+    assert df["decay_rate_error_signed"].tolist() == pytest.approx([0.01, -0.01], abs=1e-12)

@@ -57,6 +57,22 @@ def exact_velocity(pos, t, re, u0=1.0):
                      e * np.sin(2 * np.pi * x) * np.cos(2 * np.pi * y)], axis=1)
 
 
+def decay_rate_error(t, kinetic_energy, re, t_from=0.0):
+    """Signed error b_fit / b - 1 of the decay rate b_fit fitted (least squares) to
+    log KE(t) / 2 over the series' times t >= ``t_from`` (> 0: the fit is too fast).
+
+    The whole run (``t_from`` = 0) is the metric; the second half of it is a
+    diagnostic: the fit averages over a start on the lattice, where the mode decays
+    several per cent too fast at the CFL step, a break-up near t = 0.1-0.15 that hands
+    about 1 % back to the mode, and the developed flow (docs/verification-flows.md,
+    2026-12-22), so its value depends on the window by more than the issue's 0.3 %.
+    """
+    t, ke = np.asarray(t, dtype=float), np.asarray(kinetic_energy, dtype=float)
+    window = t >= t_from
+    b = -8.0 * math.pi**2 / re
+    return float(np.polyfit(t[window], np.log(ke[window]), 1)[0] / 2.0 / b - 1.0)
+
+
 def mode_errors(velocity, exact):
     """The velocity error split along the exact mode: (amplitude, residual L1).
 
@@ -151,7 +167,7 @@ class TaylorGreenCase(ISPHCase):
         t = np.array(st.series["t"])
         ke = np.array(st.series["kinetic_energy"])
         b = -8.0 * math.pi**2 / self.re
-        rate = float(np.polyfit(t, np.log(ke), 1)[0] / 2.0)
+        error = decay_rate_error(t, ke, self.re)
         exact = exact_velocity(st.pos, st.t, self.re)
         l1 = float(np.abs(st.velocity - exact).sum() / np.abs(exact).sum())
         amplitude, residual = mode_errors(st.velocity, exact)
@@ -159,9 +175,10 @@ class TaylorGreenCase(ISPHCase):
             * np.exp(2 * b * t)
         return {
             **solver_metrics(solver, wall),
-            "decay_rate": rate,
+            "decay_rate": b * (1.0 + error),
             "decay_rate_exact": b,
-            "decay_rate_error": abs(rate / b - 1.0),
+            "decay_rate_error": abs(error),
+            "decay_rate_error_late": decay_rate_error(t, ke, self.re, 0.5 * self.t_end),
             "l1_velocity_error": l1,
             "amplitude_error_final": amplitude,
             "l1_residual_error_final": residual,

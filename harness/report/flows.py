@@ -47,7 +47,10 @@ PEERS = {"taylor_green": "PySPH's ISPH scheme (shifting every step): 50^2 decay-
 #: per kind: signed diagnostics tabulated beside the metrics, not plotted or fitted
 #: (a signed error changes sign along n; see harness.cases.taylor_green)
 DIAGNOSTICS = {
-    "taylor_green": [("amplitude_error_final", "amplitude error at t_end (signed)"),
+    "taylor_green": [("decay_rate_error_signed", "decay-rate error b_fit/b - 1 (signed)"),
+                     ("decay_rate_error_late",
+                      "the same fitted over t >= t_end / 2 only (signed)"),
+                     ("amplitude_error_final", "amplitude error at t_end (signed)"),
                      ("l1_residual_error_final", "L1 error beside the amplitude at t_end"),
                      ("viscous_term_error_final",
                       "viscous-term error on the final particles (signed)")],
@@ -58,6 +61,25 @@ EXTRA = [("solver_wall_s", "solver wall time (s)"), ("time_per_step_s", "time pe
          ("time_cpu_per_step_s", "CPU per step (s)"),
          ("shift_number", "shift diffusion number A U dt / h"),
          ("shift_clipped_mean", "fraction of shifts at the clip")]
+
+
+def _derived(df, kind):
+    """Diagnostics that follow from a record's fields, filled in for records written
+    before they were recorded: the signed decay-rate error, and its fit over the second
+    half of the run from the record's (thinned) kinetic-energy series."""
+    if kind != "taylor_green" or "decay_rate" not in df:
+        return df
+    from ..cases.taylor_green import decay_rate_error
+
+    df = df.copy()
+    df["decay_rate_error_signed"] = df["decay_rate"] / df["decay_rate_exact"] - 1.0
+    late = df.get("decay_rate_error_late", pd.Series(np.nan, index=df.index))
+    todo = late.isna() & df.get("series_t", pd.Series(None, index=df.index)).notna()
+    for i in df.index[todo]:
+        late[i] = decay_rate_error(df.at[i, "series_t"], df.at[i, "series_ke"],
+                                   df.at[i, "re"], 0.5 * df.at[i, "t_end"])
+    df["decay_rate_error_late"] = late
+    return df
 
 
 def _columns(kind):
@@ -384,7 +406,7 @@ def build(suite: dict, records: list[dict], gates: list[dict], out_dir) -> Path:
     out_dir.mkdir(parents=True, exist_ok=True)
     clear_figures(out_dir)
     kind = suite["kind"]
-    df = A.records_frame(records)
+    df = _derived(A.records_frame(records), kind)
     blocks = []
     if kind in PEERS:
         blocks.append({"type": "text", "text": "Peer to beat: " + PEERS[kind]})
