@@ -335,17 +335,24 @@ def _curves(df, kind, out_dir):
     finest, ns = finest_each(df, ["model"] + varied_params(df))
     where = where_finest(ns)
     if kind == "taylor_green" and "series_t" in finest:
-        fig, ax = plt.subplots(figsize=(6.5, 4), layout="constrained")
-        shown = False
+        fig, (ax, ax_r) = plt.subplots(1, 2, figsize=(12, 4), layout="constrained")
+        shown, labelled = False, set()
         variant = [c for c in varied_params(finest) if c != "seed"]
+        # an ensemble whose finest n differs between seeds: n gets a line style too
+        variant += ["n"] if finest["n"].nunique() > 1 else []
         _, style = _variant_lines(finest, variant)
         for _, r in finest.iterrows():
             st = model_style(r["model"])
             values = [r[c] for c in variant]
             ls, lw = style(values)
+            label = ", ".join([r["model"]] + [f"{c} = {fmt_param(v)}"
+                                             for c, v in zip(variant, values)])
+            # an ensemble's seeds share one legend entry
+            label, labelled = (None if label in labelled else label), labelled | {label}
             ax.semilogy(r["series_t"], r["series_ke"], color=st["color"], ls=ls, lw=lw,
-                        label=", ".join([r["model"]] + [f"{c} = {fmt_param(v)}"
-                                                       for c, v in zip(variant, values)]))
+                        label=label)
+            ratio = 50.0 * np.log(np.asarray(r["series_ke"]) / np.asarray(r["series_ke_exact"]))
+            ax_r.plot(r["series_t"], ratio, color=st["color"], ls=ls, lw=lw, label=label)
             if not shown:
                 ax.semilogy(r["series_t"], r["series_ke_exact"], "k:", lw=2,
                             label="exact e^{2bt}")
@@ -353,9 +360,18 @@ def _curves(df, kind, out_dir):
         ax.set_xlabel("t")
         ax.set_ylabel("kinetic energy")
         ax.legend(frameon=False, fontsize=8)
+        ax_r.axhline(0.0, color="k", lw=0.8)
+        ax_r.set_xlabel("t")
+        ax_r.set_ylabel("ln(KE / KE_exact) / 2  (%)")
         return [figure_block(fig, out_dir, "fig_decay", "Kinetic-energy decay",
-                             f"Kinetic energy against time, each model {where}, "
-                             "against the exact decay e^{2bt}, b = -8 pi^2/Re.")]
+                             f"Left: kinetic energy against time, each model {where}, "
+                             "against the exact decay e^{2bt}, b = -8 pi^2/Re. Right: "
+                             "half the log of their ratio, in per cent: the vortex's "
+                             "amplitude error while the energy beside the mode is small "
+                             "(it peaks at about 2 % of the mode's during the lattice's "
+                             "break-up near t = 0.1-0.15). The decay-rate metric is the "
+                             "least-squares slope of the left-hand curve over the whole "
+                             "run, so it averages over the phases this panel shows.")]
     if kind in ("poiseuille", "couette"):
         tags = [("t0p1", "t = 0.1"), ("t0p2", "t = 0.2"), ("t1", "t = 1")]
         fig, axes = plt.subplots(1, 4, figsize=(15, 3.8), sharey=True, layout="constrained")
