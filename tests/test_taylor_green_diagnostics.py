@@ -40,6 +40,13 @@ def test_the_run_records_its_models_viscous_term_on_its_final_particles():
     default = viscous_term_error("VISC-01", pos, dx**2, 1.3 * dx)
     assert abs(lattice - default) > 4e-3
     assert record["viscous_term_error_final"] == pytest.approx(lattice, abs=1e-4)
+    # the metric and its late-window diagnostic are the one fit of the record's own
+    # series (two steps: the late window holds the last point's two, t >= 1e-5)
+    fit = decay_rate_error(record["series_t"], record["series_ke"], 100.0)
+    assert record["decay_rate_error"] == abs(fit)
+    assert record["decay_rate"] == pytest.approx(record["decay_rate_exact"] * (1 + fit))
+    assert record["decay_rate_error_late"] == decay_rate_error(
+        record["series_t"], record["series_ke"], 100.0, 1e-5)
     a, rest, l1 = (record["amplitude_error_final"], record["l1_residual_error_final"],
                    record["l1_velocity_error"])
     assert abs(rest - abs(a)) * (1 - 1e-9) <= l1 * (1 + 1e-9) and l1 <= (abs(a) + rest) * (1 + 1e-9)

@@ -2,9 +2,10 @@
 
 u = -U e^{bt} cos(2 pi x) sin(2 pi y),  v = U e^{bt} sin(2 pi x) cos(2 pi y),
 b = -8 pi^2 / Re (Re = U L / nu, U = L = 1).  Kinetic energy decays as
-e^{2bt}.  Metrics: the decay rate fitted to log KE(t) against b, and the L1
-velocity error sum|u - u_exact| / sum|u_exact| at t_end (particles compared
-with the exact field at their own positions).
+e^{2bt}.  Metrics: the decay rate fitted to log KE(t) over the whole run against
+b, and the L1 velocity error sum|u - u_exact| / sum|u_exact| at t_end (particles
+compared with the exact field at their own positions).  The same fit over the
+second half of the run is recorded beside it (:func:`decay_rate_error`).
 
 Two diagnostics of where that error comes from, at t_end (:func:`mode_errors`,
 :func:`viscous_term_error`): the L1 error split into the vortex's amplitude

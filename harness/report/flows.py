@@ -19,8 +19,9 @@ import pandas as pd  # noqa: E402
 
 from .. import analysis as A  # noqa: E402
 from .common import (  # noqa: E402
-    clear_figures, ensemble_keys, figure_block, finest_each, fmt_param, orders_block,
-    series_blocks, spread_table, table_html, varied_params, where_finest, write_page)
+    clear_figures, ensemble_keys, figure_block, finest_each, fixed_per_n, fmt_param,
+    orders_block, series_blocks, spread_table, table_html, varied_params, where_finest,
+    write_page)
 from .figures import model_style  # noqa: E402
 
 #: per kind: (metric, label) pairs tabulated and plotted against n
@@ -49,7 +50,8 @@ PEERS = {"taylor_green": "PySPH's ISPH scheme (shifting every step): 50^2 decay-
 DIAGNOSTICS = {
     "taylor_green": [("decay_rate_error_signed", "decay-rate error b_fit/b - 1 (signed)"),
                      ("decay_rate_error_late",
-                      "the same fitted over t >= t_end / 2 only (signed)"),
+                      "the same fitted over t >= t_end / 2 only (signed; records "
+                      "before 2026-12-22: from their stored 200-point series)"),
                      ("amplitude_error_final", "amplitude error at t_end (signed)"),
                      ("l1_residual_error_final", "L1 error beside the amplitude at t_end"),
                      ("viscous_term_error_final",
@@ -332,13 +334,18 @@ def _error_vs_dt(df, kind, out_dir):
 
 
 def _curves(df, kind, out_dir):
-    finest, ns = finest_each(df, ["model"] + varied_params(df))
+    # a setting that changes only with n (a fixed step per n) is not a variant: with
+    # it as a key every n would count as its own finest
+    finest, ns = finest_each(df, ["model"] + [c for c in varied_params(df)
+                                              if not fixed_per_n(df, c)])
     where = where_finest(ns)
     if kind == "taylor_green" and "series_t" in finest:
         fig, (ax, ax_r) = plt.subplots(1, 2, figsize=(12, 4), layout="constrained")
         shown, labelled = False, set()
-        variant = [c for c in varied_params(finest) if c != "seed"]
-        # an ensemble whose finest n differs between seeds: n gets a line style too
+        variant = [c for c in varied_params(finest) if c != "seed"
+                   and not fixed_per_n(df, c)]
+        # curves at several n (variants, or seeds, not all run at the finest n yet):
+        # n gets a line style and a label too
         variant += ["n"] if finest["n"].nunique() > 1 else []
         _, style = _variant_lines(finest, variant)
         for _, r in finest.iterrows():
@@ -359,7 +366,12 @@ def _curves(df, kind, out_dir):
                 shown = True
         ax.set_xlabel("t")
         ax.set_ylabel("kinetic energy")
-        ax.legend(frameon=False, fontsize=8)
+        if len(labelled) > 6:
+            # many variants: below both panels, where it hides no curve
+            fig.legend(*ax.get_legend_handles_labels(), loc="outside lower center",
+                       ncols=3, frameon=False, fontsize=8)
+        else:
+            ax.legend(frameon=False, fontsize=8)
         ax_r.axhline(0.0, color="k", lw=0.8)
         ax_r.set_xlabel("t")
         ax_r.set_ylabel("ln(KE / KE_exact) / 2  (%)")
@@ -367,11 +379,14 @@ def _curves(df, kind, out_dir):
                              f"Left: kinetic energy against time, each model {where}, "
                              "against the exact decay e^{2bt}, b = -8 pi^2/Re. Right: "
                              "half the log of their ratio, in per cent: the vortex's "
-                             "amplitude error while the energy beside the mode is small "
-                             "(it peaks at about 2 % of the mode's during the lattice's "
-                             "break-up near t = 0.1-0.15). The decay-rate metric is the "
-                             "least-squares slope of the left-hand curve over the whole "
-                             "run, so it averages over the phases this panel shows.")]
+                             "amplitude error where the energy beside the mode is small "
+                             "(docs/verification-flows.md: from the lattice at h = 1.3 dx "
+                             "it is not, briefly, at the break-up near t = 0.1-0.15). "
+                             "The decay-rate metric is the least-squares slope of the "
+                             "left-hand curve over the whole run, so it averages over "
+                             "the phases this panel shows. Where the curves are at "
+                             "several n, the coarser ones are of cases (seeds, variants) "
+                             "not run at the finest n.")]
     if kind in ("poiseuille", "couette"):
         tags = [("t0p1", "t = 0.1"), ("t0p2", "t = 0.2"), ("t1", "t = 1")]
         fig, axes = plt.subplots(1, 4, figsize=(15, 3.8), sharey=True, layout="constrained")
