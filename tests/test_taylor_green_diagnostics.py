@@ -75,6 +75,8 @@ def test_decay_rate_error_is_signed_and_its_window_chooses_the_phase():
     whole = decay_rate_error(t, ke, 100.0)
     assert -0.005 + 1e-3 < whole < 0.02 - 1e-3
     assert decay_rate_error(t, ke, 100.0, 1.0) == pytest.approx(-0.005, abs=1e-12)
+    # a window with one time in it has no slope (a run of a step or two)
+    assert math.isnan(decay_rate_error(t, ke, 100.0, 2.0))
 
 
 def test_the_report_derives_the_late_fit_for_records_written_without_it():

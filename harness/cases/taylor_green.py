@@ -60,7 +60,8 @@ def exact_velocity(pos, t, re, u0=1.0):
 
 def decay_rate_error(t, kinetic_energy, re, t_from=0.0):
     """Signed error b_fit / b - 1 of the decay rate b_fit fitted (least squares) to
-    log KE(t) / 2 over the series' times t >= ``t_from`` (> 0: the fit is too fast).
+    log KE(t) / 2 over the series' times t >= ``t_from`` (> 0: the fit is too fast);
+    NaN where that window holds fewer than two times.
 
     The whole run (``t_from`` = 0) is the metric; the second half of it is a
     diagnostic: the fit averages over a start on the lattice, where the mode decays
@@ -70,6 +71,8 @@ def decay_rate_error(t, kinetic_energy, re, t_from=0.0):
     """
     t, ke = np.asarray(t, dtype=float), np.asarray(kinetic_energy, dtype=float)
     window = t >= t_from
+    if np.unique(t[window]).size < 2:
+        return math.nan  # a run of a step or two: no slope in that window
     b = -8.0 * math.pi**2 / re
     return float(np.polyfit(t[window], np.log(ke[window]), 1)[0] / 2.0 / b - 1.0)
 
