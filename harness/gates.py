@@ -39,8 +39,6 @@ pass on the points that are left.
 """
 from __future__ import annotations
 
-import dataclasses
-
 import numpy as np
 import pandas as pd
 
@@ -106,10 +104,10 @@ def _medians(df, over):
     """One row per ensemble (the records equal in every case field but ``over``):
     the case fields of its first record, every other numeric column's median, and
     ``ensemble_size``."""
-    from .cases import KINDS
+    from .cases import field_names
 
-    fields = {f.name for kind in df["kind"].dropna().unique() if kind in KINDS
-              for f in dataclasses.fields(KINDS[kind])} if "kind" in df else set()
+    fields = {f for kind in df["kind"].dropna().unique()
+              for f in field_names(kind)} if "kind" in df else set()
     keys = [c for c in df.columns if (c in fields or c == "kind") and c not in over]
     unknown = [f for f in over if f not in df]
     if unknown or df.empty:

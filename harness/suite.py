@@ -36,7 +36,7 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover
     import tomli as tomllib
 
-from .cases import KINDS, CaseError, case_id
+from .cases import KINDS, CaseError, case_id, field_names
 from .gates import GATE_TYPES, GateError, check_gate_spec
 
 TOP_KEYS = {"name", "kind", "description", "defaults", "cases", "gates"}
@@ -100,8 +100,7 @@ def load_suite(path) -> Suite:
     if not isinstance(description, str):
         raise SuiteError(f"{where}: description must be a string")
     cases = _expand_cases(where, KINDS[kind], data.get("defaults", {}), data.get("cases"))
-    gates = _gates(where, data.get("gates", []),
-                   [f.name for f in dataclasses.fields(KINDS[kind])], kind)
+    gates = _gates(where, data.get("gates", []), field_names(kind), kind)
     return Suite(name, kind, description, str(path), tuple(cases), tuple(gates))
 
 

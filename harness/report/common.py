@@ -18,7 +18,6 @@ calls :func:`write_page`.
 """
 from __future__ import annotations
 
-import dataclasses
 import hashlib
 import re
 from pathlib import Path
@@ -123,10 +122,9 @@ def gates_section(gates: list[dict]) -> dict:
 
 def case_params(record: dict) -> list:
     """The case fields of a record's kind, in order (metrics never count)."""
-    from ..cases import KINDS
+    from ..cases import field_names
 
-    cls = KINDS.get(record.get("kind"))
-    return [f.name for f in dataclasses.fields(cls)] if cls is not None else []
+    return field_names(record.get("kind"))
 
 
 def rank_n(g, metric) -> tuple[int, bool]:
