@@ -336,14 +336,13 @@ def _error_vs_dt(df, kind, out_dir):
 def _curves(df, kind, out_dir):
     # a setting that changes only with n (a fixed step per n) is not a variant: with
     # it as a key every n would count as its own finest
-    finest, ns = finest_each(df, ["model"] + [c for c in varied_params(df)
-                                              if not fixed_per_n(df, c)])
+    variants = [c for c in varied_params(df) if not fixed_per_n(df, c)]
+    finest, ns = finest_each(df, ["model"] + variants)
     where = where_finest(ns)
     if kind == "taylor_green" and "series_t" in finest:
         fig, (ax, ax_r) = plt.subplots(1, 2, figsize=(12, 4), layout="constrained")
         shown, labelled = False, set()
-        variant = [c for c in varied_params(finest) if c != "seed"
-                   and not fixed_per_n(df, c)]
+        variant = [c for c in varied_params(finest) if c != "seed" and c in variants]
         # curves at several n (variants, or seeds, not all run at the finest n yet):
         # n gets a line style and a label too
         variant += ["n"] if finest["n"].nunique() > 1 else []
