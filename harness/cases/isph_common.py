@@ -4,6 +4,7 @@ from __future__ import annotations
 import math
 import os
 from dataclasses import dataclass
+from typing import ClassVar
 from pathlib import Path
 
 import numba
@@ -49,6 +50,12 @@ class ISPHCase:
     # the wall pressures: "adami" (extrapolated from the last solve) or "ppe" (the walls
     # next to the fluid solved with it, 2026-12-17)
     wall_pressure: str = id_neutral("adami")
+    # the new pressure's weight in a step's pressure impulse (1: Section 2's
+    # projection; 0.5: Crank-Nicolson; SolverConfig.pressure_theta), 2026-12-22
+    pressure_theta: float = id_neutral(1.0)
+
+    #: a kind without walls, which alone takes pressure_theta < 1
+    wall_free: ClassVar[bool] = False
 
     def __post_init__(self):
         validate_common(self)
@@ -85,6 +92,14 @@ def validate_common(case):
             "'body_force' (walls at u_w + dt g in div u*) or 'fixed' (at u_w)")
     require(case.wall_pressure in WALL_PRESSURES, "wall_pressure", case.wall_pressure,
             "'adami' (extrapolated from the last PPE solve) or 'ppe' (solved with it)")
+    require(isinstance(case.pressure_theta, (int, float))
+            and not isinstance(case.pressure_theta, bool)
+            and 0.5 <= case.pressure_theta <= 1.0, "pressure_theta", case.pressure_theta,
+            "the new pressure's weight in the step's pressure impulse: a number in "
+            "[0.5, 1] (1: Section 2's projection, 0.5: Crank-Nicolson)")
+    require(case.pressure_theta == 1.0 or case.wall_free, "pressure_theta",
+            case.pressure_theta, "values below 1 are for the periodic box without walls "
+            "(Taylor-Green); the wall pressures are not scaled for it")
     require(case.wall_pressure == "adami" or case.wall_pressure_sweeps == 0,
             "wall_pressure_sweeps", case.wall_pressure_sweeps,
             "sweeps re-extrapolate Adami's wall pressures; with wall_pressure = 'ppe' "
@@ -124,7 +139,8 @@ def config_for(case, *, nu, u_ref, gravity=(0.0, 0.0), period=()):
                         divergence=case.divergence,
                         wall_pressure_sweeps=case.wall_pressure_sweeps,
                         wall_prediction=case.wall_prediction,
-                        wall_pressure=case.wall_pressure)
+                        wall_pressure=case.wall_pressure,
+                        pressure_theta=float(case.pressure_theta))
 
 
 def run_solver(case, cfg, state, *, domain=None, t_end=None, stops=(), on_stop=None,

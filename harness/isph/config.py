@@ -84,7 +84,20 @@ class SolverConfig:
     are renumbered in cell order (0: never), so that neighbours stay near each other
     in memory as the flow mixes them (:meth:`.solver.Solver.reorder`; the PPE
     hierarchy is rebuilt on the step after it, which a multiple of ``amg_every``
-    does anyway).
+    does anyway).  ``pressure_theta``: the weight of the new pressure in the
+    step's pressure impulse, u_{n+1} = u_n + dt (nu lap u + g)
+    - dt ((1 - theta) grad p_n + theta grad p_{n+1}) / rho; 1 (the default) is
+    Section 2's projection (Eqs. 7-11), 0.5 Crank-Nicolson.  With theta = 1 a
+    step loses the kinetic energy dt^2 sum V |grad p|^2 / rho^2 wherever the
+    discrete divergence and gradient are adjoint (u_{n+1} is then orthogonal to
+    grad p): the projection turns the velocity like implicit Euler.  The
+    explicit part (1 - theta) grad p_n gains (1 - theta)^2 of it back, so the
+    loss is (2 theta - 1) of it; the pressure's even-odd mode, p_{n+1}
+    = (p_needed - (1 - theta) p_n) / theta, decays by (1 - theta) / theta per
+    step (undamped at 0.5).  See :class:`.solver.Solver` and
+    docs/verification-flows.md (Taylor-Green).  Periodic boxes without walls
+    only (the wall pressures of Adami and of the PPE rows are not scaled for
+    it): the solver rejects walls with theta < 1.
     """
 
     model: str
@@ -118,6 +131,7 @@ class SolverConfig:
     wall_prediction: str = "body_force"
     wall_pressure: str = "adami"
     reorder_every: int = 100
+    pressure_theta: float = 1.0
     period: tuple = field(default_factory=tuple)
 
     def __post_init__(self):
@@ -154,6 +168,9 @@ class SolverConfig:
                 raise ValueError(f"{name} must be an integer >= {least}, got {value!r}")
         if not 0.0 <= self.alpha <= 1.0:
             raise ValueError(f"alpha must lie in [0, 1], got {self.alpha}")
+        if not 0.5 <= self.pressure_theta <= 1.0:
+            raise ValueError("pressure_theta must lie in [0.5, 1] (1: Section 2's "
+                             f"projection, 0.5: Crank-Nicolson), got {self.pressure_theta!r}")
 
     @property
     def h(self) -> float:

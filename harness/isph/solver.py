@@ -13,7 +13,9 @@ One step, from (r_n, u_n, p_n):
 4. PPE (Eqs. 13-14, consistent signs, see :mod:`.ppe`) for the fluid
    pressure; wall pressures updated from it (with ``wall_pressure_sweeps``,
    that many more solves, each with the wall pressures of the last);
-5. correction (Eqs. 10-11): u_{n+1} = u* - dt grad p / rho at r*;
+5. correction (Eqs. 10-11): u_{n+1} = u* - dt grad p / rho at r*
+   (``pressure_theta`` < 1: u* holds -(1 - theta) dt grad p_n / rho, the solve is
+   for theta p_{n+1}; see :class:`.config.SolverConfig`);
 6. position update (Eq. 12): r_{n+1} = r_n + dt (u_n + u_{n+1}) / 2;
 7. shifting (Lind et al. 2012) at r_{n+1}, if enabled;
 8. every ``reorder_every`` steps, the fluid particles renumbered in cell order
@@ -132,6 +134,10 @@ class Solver:
         for key in SERIES:
             state.series.setdefault(key, [])
         self.fluid = state.fluid
+        if config.pressure_theta < 1.0 and state.is_wall.any():
+            raise ValueError(f"pressure_theta = {config.pressure_theta:g} < 1 is for "
+                             "periodic boxes without walls: the wall pressures are not "
+                             "scaled for it (use 1)")
         #: wall_pressure = "ppe": the walls solved with the PPE, a set fixed at the
         #: start (every wall within the kernel support plus dx of the fluid; grown
         #: if the fluid ever comes nearer), see ppe.assemble; held (and
@@ -248,6 +254,12 @@ class Solver:
 
         u_star = st.velocity.copy()
         self._add_fluid(u_star, dt * (cfg.nu * lap_u + self.gvec))
+        # pressure_theta < 1: the old pressure's share of the impulse, explicit; the
+        # solve below is then for theta p_{n+1}.  The first step has no old pressure
+        # and projects fully (theta_step = 1)
+        theta = cfg.pressure_theta if st.grad_p is not None else 1.0
+        if theta < 1.0:
+            self._add_fluid(u_star, -(1.0 - theta) * dt * st.grad_p)
         r_star = st.pos.copy()
         self._add_fluid(r_star, dt * u_star)
         self._wrap(r_star)
@@ -256,7 +268,7 @@ class Solver:
 
         nb_s = self._neighbours(r_star)
         t0 = time.perf_counter()
-        pressure = st.pressure.copy()
+        pressure = st.pressure * theta if theta < 1.0 else st.pressure.copy()
         solve_walls = cfg.wall_pressure == "ppe" and st.is_wall.any()
         if not solve_walls:
             self._wall_pressure(r_star, pressure, nb_s)
@@ -362,6 +374,10 @@ class Solver:
             # level's wall term).  Only with sweeps, so that sweeps = 0 keeps the
             # pressure level every committed record was run with
             pressure -= pressure[fluid].mean()
+        if cfg.pressure_theta < 1.0:
+            # the next step's explicit part: grad p_{n+1} / rho, p_{n+1} = solved / theta
+            st.grad_p = np.where(self._fluid_col, grad_p / (cfg.rho * theta), 0.0)
+            pressure = pressure / theta
         st.pos, st.velocity, st.pressure = r_new, u_new, pressure
         self._nb = nb_n
         st.step += 1

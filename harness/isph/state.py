@@ -46,6 +46,10 @@ class FlowState:
     #: set a resumed run would find anew from its positions is not the one the run
     #: had: another matrix, another preconditioner, a result off by the CG tolerance
     ppe_walls: np.ndarray = None
+    #: pressure_theta < 1: grad p / rho of the last step on each particle (zero on
+    #: walls), the explicit part of the next step's pressure impulse; None before
+    #: the first step (which then projects fully) and with theta = 1
+    grad_p: np.ndarray = None
 
     def __post_init__(self):
         self.pos = np.ascontiguousarray(self.pos, dtype=np.float64)
@@ -56,6 +60,8 @@ class FlowState:
             self.pressure = np.zeros(n)
         if self.ppe_walls is not None:
             self.ppe_walls = np.asarray(self.ppe_walls, dtype=bool).reshape(n)
+        if self.grad_p is not None:
+            self.grad_p = np.ascontiguousarray(self.grad_p, dtype=np.float64).reshape(n, d)
 
     @property
     def fluid(self) -> np.ndarray:
@@ -64,7 +70,8 @@ class FlowState:
     def renumber(self, perm) -> None:
         """Put particle perm[k] at index k in every per-particle array (``is_wall``
         included, so a permutation that moves walls stays consistent)."""
-        for name in ("pos", "velocity", "is_wall", "pressure", "density_ref", "ppe_walls"):
+        for name in ("pos", "velocity", "is_wall", "pressure", "density_ref", "ppe_walls",
+                     "grad_p"):
             values = getattr(self, name)
             if values is not None:
                 setattr(self, name, values[perm])
@@ -79,6 +86,8 @@ class FlowState:
             series = {f"series_{k}": np.asarray(v) for k, v in self.series.items()}
             timers = {f"timer_{k}": float(v) for k, v in self.timers.items()}
             extra = {} if self.ppe_walls is None else {"ppe_walls": self.ppe_walls}
+            if self.grad_p is not None:
+                extra["grad_p"] = self.grad_p
             np.savez(tmp, pos=self.pos, velocity=self.velocity, is_wall=self.is_wall,
                      pressure=self.pressure, t=self.t, step=self.step,
                      density_ref=self.density_ref, wall_s=self.wall_s, cpu_s=self.cpu_s,
@@ -106,6 +115,7 @@ class FlowState:
                                if k.startswith("timer_")},
                        # before 2026-12-19 the set was not kept: found anew on resume
                        ppe_walls=z["ppe_walls"] if "ppe_walls" in z.files else None,
+                       grad_p=z["grad_p"] if "grad_p" in z.files else None,
                        timers_from_step=(int(z["timers_from_step"]) if "cpu_s" in z.files
                                          else int(z["step"])),
                        **({"ppe_iterations": int(z["ppe_iterations"]),

@@ -1,0 +1,105 @@
+"""The projection's kinetic-energy loss and the theta-weighted pressure impulse
+(SolverConfig.pressure_theta, docs/verification-flows.md, Taylor-Green).
+
+With Section 2's projection (theta = 1) u_{n+1} = u* - dt grad p / rho is divergence
+free, so where the discrete divergence and gradient are adjoint it is orthogonal to
+grad p and |u*|^2 = |u_{n+1}|^2 + dt^2 |grad p|^2 / rho^2: every step loses
+dt^2 |grad p|^2.  For the Taylor-Green mode, |grad p|^2 / |u|^2 = 2 pi^2 U^2 (p =
+-U^2 (cos 4 pi x + cos 4 pi y) / 4), so the loss per step is 2 pi^2 dt^2 U^2, first
+order in time and, at the CFL step of 50^2, 8 % of the viscous decay.  With theta < 1
+the explicit part -(1 - theta) dt grad p_n gives (1 - theta)^2 of it back and the
+solve takes theta^2 of it: the loss is (2 theta - 1) of theta = 1's.
+"""
+import math
+
+import numpy as np
+import pytest
+
+from harness.cases.base import CaseError
+from harness.cases.channel import CouetteCase
+from harness.cases.taylor_green import TaylorGreenCase
+from harness.isph import FlowState, Solver, SolverConfig
+
+N, STEPS = 32, 6
+
+
+def lattice_excess(theta):
+    """ln(KE) after STEPS lattice steps minus the exact viscous decay, and the
+    loss 2 pi^2 dt^2 sum U^2 the identity predicts for theta = 1."""
+    case = TaylorGreenCase(model="VISC-03", n=N, pressure_theta=theta)
+    cfg = case.config()
+    solver = Solver(cfg, case.initial_flow(cfg))
+    ke0 = (solver.state.velocity ** 2).sum()
+    b = -8 * math.pi**2 / case.re
+    for _ in range(STEPS):
+        solver.step()
+    ke = (solver.state.velocity ** 2).sum()
+    dt = solver.dt
+    predicted = -sum(2 * math.pi**2 * dt**2 * math.exp(2 * b * k * dt) for k in range(STEPS))
+    return math.log(ke / ke0) - 2 * b * STEPS * dt, predicted
+
+
+def test_the_projection_loses_dt2_grad_p_squared_per_step_on_the_lattice():
+    """theta = 1 on the 32^2 lattice at the CFL step (dt = 0.0102): the excess loss over
+    six steps, before the lattice breaks up, is the identity's 2 pi^2 dt^2 per step.
+    The 20 % margin covers what the identity leaves out: the PPE's Laplacian (Eq. 14)
+    is not the divergence of the gradient, so u_{n+1} is divergence free only
+    approximately, and explicit Euler's own viscous error (-(dt nu 8 pi^2)^2 per
+    step, 1.3 % of the loss here)."""
+    excess, predicted = lattice_excess(1.0)
+    assert excess < 0
+    assert excess / predicted == pytest.approx(1.0, abs=0.2)
+
+
+def test_theta_gives_the_projection_loss_back():
+    """theta = 0.6: the loss is 2 theta - 1 = 0.2 of theta = 1's, except for the first
+    step, which has no old pressure and projects fully (1 of 6 steps: 0.2 + 0.8 / 6 =
+    0.33 of it).  Between 0.2 and 0.45 allows for the same approximations as above."""
+    excess_1, _ = lattice_excess(1.0)
+    excess_06, _ = lattice_excess(0.6)
+    ratio = excess_06 / excess_1
+    assert 0.2 <= ratio <= 0.45
+
+
+def test_theta_one_is_the_default_and_leaves_no_old_pressure_in_the_state():
+    cfg = SolverConfig(model="VISC-03", dx=1 / 16, nu=0.01, period=(1.0, 1.0))
+    assert cfg.pressure_theta == 1.0
+    case = TaylorGreenCase(model="VISC-03", n=16)
+    solver = Solver(cfg, case.initial_flow(cfg))
+    solver.step()
+    assert solver.state.grad_p is None
+
+
+def test_a_theta_run_resumes_from_its_checkpoint_as_if_uninterrupted(tmp_path):
+    """The old pressure gradient is part of the state: a run killed after its
+    checkpoint continues with it (without it the resumed step would project fully)."""
+    case = TaylorGreenCase(model="VISC-03", n=16, pressure_theta=0.6)
+    cfg = case.config()
+    full = Solver(cfg, case.initial_flow(cfg))
+    for _ in range(14):
+        full.step()
+    ck = tmp_path / "ck.npz"
+    first = Solver(cfg, case.initial_flow(cfg), checkpoint=ck, checkpoint_every=10)
+    first.run(10 * first.dt)
+    del first
+    second = Solver.resume(cfg, case.initial_flow(cfg), ck, checkpoint_every=10)
+    assert second.state.step == 10 and second.state.grad_p is not None
+    second.run(14 * second.dt)
+    assert second.state.step == 14
+    assert np.allclose(full.state.pos, second.state.pos, rtol=0, atol=1e-12)
+    assert np.allclose(full.state.velocity, second.state.velocity, rtol=0, atol=1e-10)
+    assert np.allclose(full.state.grad_p, second.state.grad_p, rtol=0, atol=1e-8)
+
+
+def test_theta_out_of_range_or_with_walls_is_a_clear_error():
+    with pytest.raises(ValueError, match=r"pressure_theta must lie in \[0.5, 1\]"):
+        SolverConfig(model="VISC-03", dx=0.1, nu=0.01, pressure_theta=0.4)
+    with pytest.raises(CaseError, match="pressure_theta = 1.2"):
+        TaylorGreenCase(model="VISC-03", n=16, pressure_theta=1.2)
+    with pytest.raises(CaseError, match="periodic box without walls"):
+        CouetteCase(model="VISC-03", n=10, pressure_theta=0.6)
+    pos = np.array([[0.0, 0.0], [0.1, 0.0]])
+    state = FlowState(pos, np.zeros_like(pos), np.array([False, True]))
+    cfg = SolverConfig(model="VISC-03", dx=0.1, nu=0.01, pressure_theta=0.6)
+    with pytest.raises(ValueError, match="periodic boxes without walls"):
+        Solver(cfg, state)
