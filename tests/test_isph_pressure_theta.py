@@ -18,7 +18,7 @@ import pytest
 from harness.cases.base import CaseError
 from harness.cases.channel import CouetteCase
 from harness.cases.taylor_green import TaylorGreenCase
-from harness.isph import FlowState, Solver, SolverConfig
+from harness.isph import Solver, SolverConfig
 
 N, STEPS = 32, 6
 
@@ -91,15 +91,27 @@ def test_a_theta_run_resumes_from_its_checkpoint_as_if_uninterrupted(tmp_path):
     assert np.allclose(full.state.grad_p, second.state.grad_p, rtol=0, atol=1e-8)
 
 
-def test_theta_out_of_range_or_with_walls_is_a_clear_error():
+def test_theta_out_of_range_is_a_clear_error():
     with pytest.raises(ValueError, match=r"pressure_theta must lie in \[0.5, 1\]"):
         SolverConfig(model="VISC-03", dx=0.1, nu=0.01, pressure_theta=0.4)
     with pytest.raises(CaseError, match="pressure_theta = 1.2"):
         TaylorGreenCase(model="VISC-03", n=16, pressure_theta=1.2)
-    with pytest.raises(CaseError, match="periodic box without walls"):
-        CouetteCase(model="VISC-03", n=10, pressure_theta=0.6)
-    pos = np.array([[0.0, 0.0], [0.1, 0.0]])
-    state = FlowState(pos, np.zeros_like(pos), np.array([False, True]))
-    cfg = SolverConfig(model="VISC-03", dx=0.1, nu=0.01, pressure_theta=0.6)
-    with pytest.raises(ValueError, match="periodic boxes without walls"):
-        Solver(cfg, state)
+    with pytest.raises(CaseError, match="pressure_theta = 0.3"):
+        CouetteCase(model="VISC-03", n=10, pressure_theta=0.3)
+
+
+@pytest.mark.parametrize("wall_pressure", ["adami", "ppe"])
+def test_the_tank_at_rest_stays_at_rest_with_theta(wall_pressure):
+    """With walls the solve is for theta p_{n+1}, so the walls' pressures take theta g
+    (Adami's Eq. 27 or the PPE's wall rows) and their predicted velocity u_w + theta
+    dt g: the hydrostatic tank at rest then keeps its pressure and stays at rest.  The
+    issue's gates (2 % of rho g H, 1e-3 sqrt(g H) at t = 1); measured at n = 20, CFL
+    step: 3.4e-5 and 6.7e-5 (Adami), 2.9e-5 and 7.4e-5 (PPE walls), against 5.0e-5
+    and 1.2e-4, 5.6e-5 and 1.4e-4 with theta = 1.  With the walls' g left unscaled
+    (a scratch edit) the tank moves: 2.7e-2 sqrt(g H), the pressure 1.4-1.5 % off."""
+    from harness.cases.hydrostatic import HydrostaticCase
+
+    r = HydrostaticCase(model="VISC-03", n=20, start="rest", pressure_theta=0.6,
+                        wall_pressure=wall_pressure).run()
+    assert r["pressure_error_max"] < 0.02
+    assert r["spurious_velocity"] < 1e-3

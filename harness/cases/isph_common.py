@@ -4,7 +4,6 @@ from __future__ import annotations
 import math
 import os
 from dataclasses import dataclass
-from typing import ClassVar
 from pathlib import Path
 
 import numba
@@ -54,9 +53,6 @@ class ISPHCase:
     # projection; 0.5: Crank-Nicolson; SolverConfig.pressure_theta), 2026-12-22
     pressure_theta: float = id_neutral(1.0)
 
-    #: a kind without walls, which alone takes pressure_theta < 1
-    wall_free: ClassVar[bool] = False
-
     def __post_init__(self):
         validate_common(self)
 
@@ -97,9 +93,6 @@ def validate_common(case):
             and 0.5 <= case.pressure_theta <= 1.0, "pressure_theta", case.pressure_theta,
             "the new pressure's weight in the step's pressure impulse: a number in "
             "[0.5, 1] (1: Section 2's projection, 0.5: Crank-Nicolson)")
-    require(case.pressure_theta == 1.0 or case.wall_free, "pressure_theta",
-            case.pressure_theta, "values below 1 are for the periodic box without walls "
-            "(Taylor-Green); the wall pressures are not scaled for it")
     require(case.wall_pressure == "adami" or case.wall_pressure_sweeps == 0,
             "wall_pressure_sweeps", case.wall_pressure_sweeps,
             "sweeps re-extrapolate Adami's wall pressures; with wall_pressure = 'ppe' "

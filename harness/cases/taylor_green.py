@@ -115,7 +115,6 @@ CHECKPOINT_STEPS = 1000
 @dataclass(frozen=True)
 class TaylorGreenCase(ISPHCase):
     kind: ClassVar[str] = "taylor_green"
-    wall_free: ClassVar[bool] = True
 
     t_end: float = 2.0
     re: float = 100.0

@@ -95,9 +95,9 @@ class SolverConfig:
     loss is (2 theta - 1) of it; the pressure's even-odd mode, p_{n+1}
     = (p_needed - (1 - theta) p_n) / theta, decays by (1 - theta) / theta per
     step (undamped at 0.5).  See :class:`.solver.Solver` and
-    docs/verification-flows.md (Taylor-Green).  Periodic boxes without walls
-    only (the wall pressures of Adami and of the PPE rows are not scaled for
-    it): the solver rejects walls with theta < 1.
+    docs/verification-flows.md (Taylor-Green).  With walls the solve is for
+    theta p_{n+1} there too: Adami's Eq. 27 and the PPE's wall rows take theta g,
+    and the walls' predicted velocity in div u* is u_w + theta dt g.
     """
 
     model: str

@@ -134,10 +134,6 @@ class Solver:
         for key in SERIES:
             state.series.setdefault(key, [])
         self.fluid = state.fluid
-        if config.pressure_theta < 1.0 and state.is_wall.any():
-            raise ValueError(f"pressure_theta = {config.pressure_theta:g} < 1 is for "
-                             "periodic boxes without walls: the wall pressures are not "
-                             "scaled for it (use 1)")
         #: wall_pressure = "ppe": the walls solved with the PPE, a set fixed at the
         #: start (every wall within the kernel support plus dx of the fluid; grown
         #: if the fluid ever comes nearer), see ppe.assemble; held (and
@@ -218,8 +214,8 @@ class Solver:
     def _per(self, nb):
         return operators._per(nb, self.state.pos)
 
-    def _wall_pressure(self, pos, pressure, nb):
-        walls.wall_pressure(pos, pressure, self.state.is_wall, self.cfg.rho, self.gvec,
+    def _wall_pressure(self, pos, pressure, nb, g):
+        walls.wall_pressure(pos, pressure, self.state.is_wall, self.cfg.rho, g,
                             self.kc, nb.indptr, nb.indices, self._per(nb))
 
     # ------------------------------------------------------------ the step
@@ -269,21 +265,25 @@ class Solver:
         nb_s = self._neighbours(r_star)
         t0 = time.perf_counter()
         pressure = st.pressure * theta if theta < 1.0 else st.pressure.copy()
+        # the solve is for theta p_{n+1}: the walls' share of g with it (Adami's
+        # Eq. 27, the PPE's wall rows, and the walls' predicted velocity in div u*,
+        # u_w + theta dt g, since the old pressure's part held (1 - theta) dt g)
+        g_solve = theta * self.gvec if theta < 1.0 else self.gvec
         solve_walls = cfg.wall_pressure == "ppe" and st.is_wall.any()
         if not solve_walls:
-            self._wall_pressure(r_star, pressure, nb_s)
+            self._wall_pressure(r_star, pressure, nb_s, g_solve)
         ratio = self._density(r_star, nb_s) / st.density_ref
         u_div = u_star
         if cfg.wall_prediction == "body_force" and self.gvec.any():
             u_div = u_star.copy()
-            u_div[~fluid] += dt * self.gvec
+            u_div[~fluid] += theta * dt * self.gvec
         div = operators.divergence(r_star, u_div, self.volume, h, kernel=kernel,
                                    neighbours=nb_s, targets=fluid,
                                    corrected=cfg.divergence == "corrected")
         solved, singular, absorb = None, not st.is_wall.any(), None
         if solve_walls:
             coupled, wall_rhs = ppe.wall_rows(r_star, self.volume, st.is_wall, cfg.rho,
-                                              self.gvec, self.kc, cfg.eta**2, nb_s,
+                                              g_solve, self.kc, cfg.eta**2, nb_s,
                                               self._per(nb_s))
             if (coupled & ~st.ppe_walls).any():
                 st.ppe_walls = st.ppe_walls | coupled   # a new size: a new hierarchy
@@ -307,7 +307,7 @@ class Solver:
                 # extrapolate the wall pressures again from this step's solution, so
                 # the next solve's boundary data no longer lag (same matrix)
                 t0 = time.perf_counter()
-                self._wall_pressure(r_star, pressure, nb_s)
+                self._wall_pressure(r_star, pressure, nb_s, g_solve)
                 tm["ppe_assembly"] += time.perf_counter() - t0
             wall_term = ppe.wall_term(coupling, pressure)
             t0 = time.perf_counter()
@@ -330,7 +330,7 @@ class Solver:
 
         t0 = time.perf_counter()
         if not solve_walls:
-            self._wall_pressure(r_star, pressure, nb_s)
+            self._wall_pressure(r_star, pressure, nb_s, g_solve)
         if cfg.pressure_gradient == "corrected":
             grad_p = operators.gradient(r_star, pressure, self.volume, h, corrected=True,
                                         kernel=kernel, neighbours=nb_s, targets=fluid)
