@@ -10,6 +10,7 @@ order in time and, at the CFL step of 50^2, 8 % of the viscous decay.  With thet
 the explicit part -(1 - theta) dt grad p_n gives (1 - theta)^2 of it back and the
 solve takes theta^2 of it: the loss is (2 theta - 1) of theta = 1's.
 """
+import dataclasses
 import math
 
 import numpy as np
@@ -108,10 +109,43 @@ def test_the_tank_at_rest_stays_at_rest_with_theta(wall_pressure):
     issue's gates (2 % of rho g H, 1e-3 sqrt(g H) at t = 1); measured at n = 20, CFL
     step: 3.4e-5 and 6.7e-5 (Adami), 2.9e-5 and 7.4e-5 (PPE walls), against 5.0e-5
     and 1.2e-4, 5.6e-5 and 1.4e-4 with theta = 1.  With the walls' g left unscaled
-    (a scratch edit) the tank moves: 2.7e-2 sqrt(g H), the pressure 1.4-1.5 % off."""
+    (a scratch edit) the tank moves: 2.7e-2 sqrt(g H), the pressure 1.4-1.5 % off;
+    with only the walls' prediction unscaled (a reviewing helper's edit) 4.4e-3 and
+    0.21 %.  So the velocity gate is the one that catches each of the three."""
     from harness.cases.hydrostatic import HydrostaticCase
 
     r = HydrostaticCase(model="VISC-03", n=20, start="rest", pressure_theta=0.6,
                         wall_pressure=wall_pressure).run()
     assert r["pressure_error_max"] < 0.02
     assert r["spurious_velocity"] < 1e-3
+
+
+def test_a_renumbering_carries_the_old_pressure_gradient_with_its_particles():
+    """Solver.reorder permutes grad_p with the particles: a theta = 0.6 run that
+    renumbers every 4 steps is the same flow as one that never does (the same
+    particles at the same places with the same velocities, to round-off); left in
+    the old order, the explicit part would push the wrong particles (a reviewing
+    helper measured a difference of 1.6 in the velocities)."""
+    from test_isph import _by_position
+
+    runs = []
+    for reorder_every in (4, 0):
+        case = TaylorGreenCase(model="VISC-03", n=16, amplitude=0.3, pressure_theta=0.6)
+        cfg = dataclasses.replace(case.config(), reorder_every=reorder_every)
+        solver = Solver(cfg, case.initial_flow(cfg))
+        for _ in range(10):
+            solver.step()
+        runs.append(_by_position(solver.state))
+    (pa, ua), (pb, ub) = runs
+    assert np.allclose(pa, pb, rtol=0, atol=1e-10)
+    assert np.allclose(ua, ub, rtol=0, atol=1e-9)
+
+
+def test_a_theta_checkpoint_resumed_at_theta_one_drops_the_old_gradient():
+    case = TaylorGreenCase(model="VISC-03", n=16, pressure_theta=0.6)
+    cfg = case.config()
+    solver = Solver(cfg, case.initial_flow(cfg))
+    solver.step()
+    assert solver.state.grad_p is not None
+    again = Solver(dataclasses.replace(cfg, pressure_theta=1.0), solver.state)
+    assert again.state.grad_p is None

@@ -134,6 +134,8 @@ class Solver:
         for key in SERIES:
             state.series.setdefault(key, [])
         self.fluid = state.fluid
+        if config.pressure_theta == 1.0:
+            state.grad_p = None     # a theta < 1 checkpoint resumed at theta = 1
         #: wall_pressure = "ppe": the walls solved with the PPE, a set fixed at the
         #: start (every wall within the kernel support plus dx of the fluid; grown
         #: if the fluid ever comes nearer), see ppe.assemble; held (and

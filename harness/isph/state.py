@@ -48,7 +48,9 @@ class FlowState:
     ppe_walls: np.ndarray = None
     #: pressure_theta < 1: grad p / rho of the last step on each particle (zero on
     #: walls), the explicit part of the next step's pressure impulse; None before
-    #: the first step (which then projects fully) and with theta = 1
+    #: the first step (which then projects fully) and with theta = 1.  It stays with
+    #: its particle through the position update and the shift (unlike the velocity,
+    #: it is not Taylor-carried: an O(|dr| |grad grad p|) error of the explicit part)
     grad_p: np.ndarray = None
 
     def __post_init__(self):
