@@ -11,6 +11,7 @@ the explicit part -(1 - theta) dt grad p_n gives (1 - theta)^2 of it back and th
 solve takes theta^2 of it: the loss is (2 theta - 1) of theta = 1's.
 """
 import dataclasses
+import functools
 import math
 
 import numpy as np
@@ -24,6 +25,7 @@ from harness.isph import Solver, SolverConfig
 N, STEPS = 32, 6
 
 
+@functools.lru_cache(maxsize=None)
 def lattice_excess(theta):
     """ln(KE) after STEPS lattice steps minus the exact viscous decay, and the
     loss 2 pi^2 dt^2 sum U^2 the identity predicts for theta = 1."""

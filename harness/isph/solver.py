@@ -266,11 +266,12 @@ class Solver:
 
         nb_s = self._neighbours(r_star)
         t0 = time.perf_counter()
-        pressure = st.pressure * theta if theta < 1.0 else st.pressure.copy()
-        # the solve is for theta p_{n+1}: the walls' share of g with it (Adami's
+        # the solve is for theta p_{n+1} (a new array; at theta = 1 the same values:
+        # a product with 1.0 is exact), and so is the walls' share of g (Adami's
         # Eq. 27, the PPE's wall rows, and the walls' predicted velocity in div u*,
         # u_w + theta dt g, since the old pressure's part held (1 - theta) dt g)
-        g_solve = theta * self.gvec if theta < 1.0 else self.gvec
+        pressure = theta * st.pressure
+        g_solve = theta * self.gvec
         solve_walls = cfg.wall_pressure == "ppe" and st.is_wall.any()
         if not solve_walls:
             self._wall_pressure(r_star, pressure, nb_s, g_solve)
