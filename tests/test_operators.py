@@ -6,6 +6,8 @@ regularised pair weight w_ij and M_i = sum_j w_ij x x^T,
   -tr(M)/d * tr(H) (the odd moments vanish by symmetry);
 * VISC-03 and VISC-04 are exact for quadratics there, and equal each other;
 * VISC-03 is exact for linear fields on any layout;
+* on an affine image of a lattice (centrosymmetric, not isotropic) VISC-03 gives
+  (d M / tr M) : H and VISC-04 M^{-1} : Q : H, exact only for an isotropic H;
 * Eq. 16 as printed tends to -2 lap u in 2D and -2.5 lap u in 3D.
 """
 import numpy as np
@@ -428,3 +430,83 @@ def test_every_form_of_the_volume_reaches_the_loops_as_one_type():
     assert types == {numba.typeof(np.zeros(n))}
     results = [op.laplacian("VISC-03", pos, pos[:, 0], vol, h) for vol in forms]
     assert all(np.array_equal(results[0], r) for r in results[1:])
+
+
+def _deformed_lattice(dim, deform, n=14):
+    """A lattice of n^dim sites mapped by the matrix ``deform`` (volume kept):
+    centrosymmetric about every site, so the odd moments of the pair weights
+    vanish there, but not isotropic.  Returns (pos, volume, h, targets)."""
+    dx = 1.0 / n
+    h = 1.3 * dx
+    pad = int(np.ceil(op.support_radius("cubic", h) / dx * np.abs(deform).max())) + 2
+    from harness import particles
+    pos, inside = particles.lattice(n, dim, pad)
+    return pos @ deform.T, dx**dim, h, np.flatnonzero(inside)
+
+
+def _moments(pos, vol, h, i, dim):
+    """Per Taylor, about particle i: VISC-01/03's M = sum w x x^T and VISC-04's
+    M4 = sum q r^2 x x^T and Q = sum q x x x x, q = V F / (r^2 + eta^2),
+    w = q r^2 (the weights of harness.operators, written out in NumPy)."""
+    from harness.kernels import f_c, kernel_constants, kernel_id
+    kc = kernel_constants(kernel_id("cubic"), h, dim)
+    x = pos - pos[i]
+    r2 = (x * x).sum(1)
+    near = (r2 > 0) & (r2 < op.support_radius("cubic", h) ** 2)
+    x, r2 = x[near], r2[near]
+    q = vol * np.array([f_c(kc, np.sqrt(v)) for v in r2]) / (r2 + (op.ETA_FACTOR * h) ** 2)
+    m = np.einsum("j,ja,jb->ab", q * r2, x, x)
+    quartic = np.einsum("j,ja,jb,jc,jd->abcd", q, x, x, x, x)
+    return m, quartic
+
+
+# the deformations: a stretch along an axis, a stretch along a diagonal, a shear
+DEFORMATIONS = {
+    2: [np.diag([1.1, 1 / 1.1]),
+        np.array([[1.1, 0.1], [0.1, 1.0]]) / np.sqrt(1.1 - 0.01),
+        np.array([[1.0, 0.15], [0.0, 1.0]])],
+    3: [np.diag([1.1, 1.0, 1 / 1.1]),
+        np.array([[1.0, 0.15, 0.0], [0.0, 1.0, 0.1], [0.0, 0.0, 1.0]])],
+}
+
+
+@pytest.mark.parametrize("dim,k", [(2, 0), (2, 1), (2, 2), (3, 0), (3, 1)])
+def test_corrected_models_on_a_deformed_lattice_follow_their_taylor_closed_forms(dim, k):
+    """Off a lattice of cubic symmetry VISC-03 and VISC-04 are exact for a quadratic
+    only if its Hessian H is isotropic.  Taylor about a particle whose neighbours sit
+    symmetrically (any affine image of a lattice), with u_i - u_j = -(g.x + x^T H x/2):
+    * VISC-01 = 2 sum w u_ij = -M : H;
+    * VISC-03 = -d/tr M (2 sum w u_ij + 2 g.b), b = sum w x = 0: (d M / tr M) : H,
+      i.e. the error (d M / tr M - I) : H, zero for H ~ I;
+    * VISC-04 = -2 M4^{-1} : sum q x x u_ij = M4^{-1}_ab Q_abcd H_cd, exact for H ~ I
+      because Q_abcc = M4_ab.
+    A flow's strain leaves such layouts, and the Taylor-Green mode's Hessian has an
+    off-diagonal part (d^2 u / dx dy = 4 pi^2 v), which these errors see.  For a
+    pure d^2/dx dy Hessian on the 10-15 % deformations here, VISC-01 and VISC-03 are
+    off by about 2 % of |H_xy| and VISC-04 by about 1 % (a scratch run)."""
+    deform = DEFORMATIONS[dim][k]
+    pos, vol, h, targets = _deformed_lattice(dim, deform)
+    i = targets[len(targets) // 2]
+    m, quartic = _moments(pos, vol, h, i, dim)
+    mhat = dim * m / np.trace(m)
+    rng = np.random.default_rng(5 + k)
+    a = rng.normal(size=(dim, dim))
+    hess = a + a.T                                   # an anisotropic Hessian
+    g = rng.normal(size=dim)
+    for hess_k, anisotropic in ((hess, True), (2.0 * np.eye(dim), False)):
+        f = 0.5 * np.einsum("ja,ab,jb->j", pos, hess_k, pos) + pos @ g + 1.0
+        lap = {mod: op.laplacian(mod, pos, f, vol, h, targets=np.array([i]))[i]
+               for mod in ("VISC-01", "VISC-03", "VISC-04")}
+        predicted = {"VISC-01": -np.sum(m * hess_k),   # w = q r^2: M is VISC-01's moment too
+                     "VISC-03": np.sum(mhat * hess_k),
+                     "VISC-04": np.einsum("ab,abcd,cd->", np.linalg.inv(m), quartic, hess_k)}
+        scale = np.abs(hess_k).max()
+        for mod in lap:
+            assert abs(lap[mod] - predicted[mod]) < 1e-9 * scale, (mod, lap[mod], predicted[mod])
+        err03 = abs(lap["VISC-03"] - np.trace(hess_k)) / scale
+        err04 = abs(lap["VISC-04"] - np.trace(hess_k)) / scale
+        if anisotropic:
+            # the deformation's size, 0.1-0.15, leaves errors of 1e-3 to 1e-2: not round-off
+            assert err03 > 1e-3 and err04 > 1e-4, (err03, err04)
+        else:
+            assert err03 < 1e-9 and err04 < 1e-9, (err03, err04)
