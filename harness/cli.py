@@ -1,4 +1,4 @@
-"""Command line: ``harness run | report | gate | list | compare``.
+"""Command line: ``harness run | report | gate | list | compare | budget``.
 
 User mistakes (a malformed suite, an unknown model, a missing file) print one
 line ``harness: error: ...`` and exit with status 2, without a traceback.
@@ -7,6 +7,7 @@ Exit status 1 means the work ran but a case failed or a gate did not pass.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import os
 import sys
 from pathlib import Path
@@ -108,6 +109,20 @@ def build_parser() -> argparse.ArgumentParser:
                                    "its cases and whether each is in the store.")
     p.add_argument("suite", nargs="?")
     _add_store(p)
+
+    p = sub.add_parser("budget", help="Taylor-Green: the vortex amplitude's decay error "
+                                      "split by sub-step of the projection step",
+                       description="Run one Taylor-Green case (its fields as in a suite "
+                                   "file) and print, every EVERY time units, the share of the "
+                                   "viscous prediction, the projection (pressure impulse and "
+                                   "advection) and the shifting in the error of the vortex "
+                                   "amplitude's decay rate, and their sum "
+                                   "(harness/isph/budget.py). Nothing is stored.")
+    p.add_argument("fields", nargs="+", metavar="FIELD=VALUE",
+                   help="case fields, e.g. model=VISC-04 n=100 amplitude=0.5 "
+                        "pressure_theta=0.6 (values as in TOML; bare words are strings)")
+    p.add_argument("--every", type=float, default=0.25, metavar="T",
+                   help="time between printed rows (default 0.25)")
     _add_reference_parser(sub)
     return parser
 
@@ -311,8 +326,55 @@ def cmd_compare(args) -> int:
     return 0
 
 
+def _field_value(text):
+    import tomllib
+
+    try:
+        return tomllib.loads(f"v = {text}")["v"]
+    except tomllib.TOMLDecodeError:
+        return text
+
+
+def cmd_budget(args) -> int:
+    from .cases import CaseError
+    from .cases.taylor_green import TaylorGreenCase, amplitude_budget
+    from .isph.solver import SolverDiverged
+
+    fields = {}
+    for item in args.fields:
+        name, sep, value = item.partition("=")
+        if not sep or not name:
+            raise UserError(f"{item!r}: give each case field as FIELD=VALUE")
+        fields[name.strip()] = _field_value(value.strip())
+    known = {f.name for f in dataclasses.fields(TaylorGreenCase)}
+    unknown = sorted(set(fields) - known)
+    if unknown:
+        raise UserError(f"taylor_green case: unknown field {unknown[0]!r}; known: "
+                        f"{', '.join(sorted(known))}")
+    missing = sorted({"model", "n"} - set(fields))
+    if missing:
+        raise UserError(f"taylor_green case: give {' and '.join(missing)}, e.g. model=VISC-03 n=50")
+    try:
+        case = TaylorGreenCase(**fields)
+    except CaseError as exc:
+        raise UserError(f"taylor_green case: {exc}") from None
+    if not args.every > 0:
+        raise UserError(f"--every {args.every}: must be > 0")
+    print(f"{case.label()}: shares of the vortex amplitude's decay-rate error, % "
+          f"(> 0: decays too fast)")
+    print(f"{'t':>7}  {'viscous':>8}  {'projection':>10}  {'shifting':>8}  {'sum':>8}")
+    try:
+        for t, sh in amplitude_budget(case, args.every):
+            print(f"{t:7.3f}  {100 * sh['viscous']:+8.3f}  {100 * sh['projection']:+10.3f}"
+                  f"  {100 * sh['shifting']:+8.3f}  {100 * sh['total']:+8.3f}", flush=True)
+    except SolverDiverged as exc:
+        print(f"harness: {case.label()}: {exc}", file=sys.stderr)
+        return EXIT_FAIL
+    return 0
+
+
 COMMANDS = {"run": cmd_run, "report": cmd_report, "gate": cmd_gate, "list": cmd_list,
-            "compare": cmd_compare,
+            "compare": cmd_compare, "budget": cmd_budget,
             "reference": _run_reference}
 
 

@@ -105,6 +105,38 @@ def viscous_term_error(model, pos, volume, h, kernel="cubic", eta=None, re=100.0
     return float((lap * target).sum() / (target * target).sum() - 1.0)
 
 
+def amplitude_budget(case, every):
+    """Run ``case`` (no checkpoints, nothing stored) with a
+    :class:`harness.isph.budget.ModeBudget` on the vortex and yield (t, shares)
+    every ``every`` time units and at the end: each sub-step's share of the
+    amplitude's decay-rate error (``harness budget``)."""
+    from ..isph.budget import ModeBudget
+
+    cfg = case.config()
+    solver = Solver(cfg, case.initial_flow(cfg))
+    budget = ModeBudget(lambda pos: exact_velocity(pos, 0.0, case.re), solver.volume)
+    solver.observer = budget
+    rate = -8.0 * math.pi**2 / case.re
+    rows = []
+    marks = iter(every * k for k in range(1, 10**9))
+    mark = next(marks)
+    last = int(round(case.t_end / solver.dt))
+
+    def row(s):
+        nonlocal mark
+        if s.state.t >= mark - 1e-9 * every or s.state.step == last:
+            rows.append((s.state.t, budget.shares(rate, s.state.t)))
+            while mark <= s.state.t + 1e-9 * every:
+                mark = next(marks)
+        return False
+
+    # run in legs so that rows come out as they are reached
+    while solver.state.step < last:
+        solver.run(min(case.t_end, mark + 0.5 * solver.dt), callback=row)
+        yield from rows
+        rows.clear()
+
+
 #: steps between checkpoints (rounded down to a multiple of the AMG rebuild interval,
 #: as the cavity does, so a resumed run rebuilds its hierarchy on the same steps).  Not
 #: a case field: where a run checkpoints does not change its result, so it is not part

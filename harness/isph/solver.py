@@ -85,7 +85,8 @@ class Solver:
 
     def __init__(self, config: SolverConfig, state: FlowState, *, domain=None,
                  checkpoint: str | Path | None = None, checkpoint_every: int = 0,
-                 series_every: int = 1, constraint=None, wall_geometry=None):
+                 series_every: int = 1, constraint=None, wall_geometry=None,
+                 observer=None):
         self.cfg = config
         self.state = state
         d = state.pos.shape[1]
@@ -106,6 +107,9 @@ class Solver:
         #: optional kinematic no-penetration safeguard: constraint(pos, vel, fluid)
         #: modifies positions/velocities in place and returns how many it moved
         self.constraint = constraint
+        #: optional diagnostic observer(stage, pos, velocity, fluid), called at the
+        #: stages of harness.isph.budget.STAGES in every step; it must not modify them
+        self.observer = observer
         self.reflections = int(state.series.get("reflections", [0])[-1]) \
             if state.series.get("reflections") else 0
         self.dt = config.time_step()
@@ -243,6 +247,9 @@ class Solver:
         tm = self.timers
 
         self._check()
+        obs = self.observer
+        if obs is not None:
+            obs("start", st.pos, st.velocity, fluid)
         nb = self._nb if self._nb is not None else self._neighbours(st.pos)
         t0 = time.perf_counter()
         u_ext = self._ghost(st.pos, st.velocity, nb)
@@ -252,6 +259,8 @@ class Solver:
 
         u_star = st.velocity.copy()
         self._add_fluid(u_star, dt * (cfg.nu * lap_u + self.gvec))
+        if obs is not None:
+            obs("viscous", st.pos, u_star, fluid)
         # pressure_theta < 1: the old pressure's share of the impulse, explicit; the
         # solve below is then for theta p_{n+1}.  The first step has no old pressure
         # and projects fully (theta_step = 1)
@@ -347,6 +356,8 @@ class Solver:
         self._add_fluid(r_new, 0.5 * dt * (st.velocity + u_new))
         self._wrap(r_new)
         tm["correction"] += time.perf_counter() - t0
+        if obs is not None:
+            obs("projected", r_new, u_new, fluid)
 
         nb_n = self._neighbours(r_new)
         if cfg.shifting:
@@ -368,6 +379,8 @@ class Solver:
 
         if self.constraint is not None:
             self.reflections += int(self.constraint(r_new, u_new, fluid))
+        if obs is not None:
+            obs("shifted", r_new, u_new, fluid)
         if cfg.wall_pressure_sweeps and st.is_wall.any():
             # no particle holds a Dirichlet value, so the level of P is free and drifts
             # by the source's mean with every wall extrapolation, once per solve.  The

@@ -1,0 +1,106 @@
+"""The mode-amplitude budget (harness.isph.budget): every stage of the step is seen,
+the viscous share is the model's viscous term on the mode, and observing changes
+nothing."""
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+from harness.cases.taylor_green import TaylorGreenCase, exact_velocity, viscous_term_error
+from harness.isph import Solver
+from harness.isph.budget import STAGES, ModeBudget
+
+N = 32
+B = -8.0 * math.pi**2 / 100.0       # the exact rate at Re = 100
+
+
+def _run(steps, observe=True, reorder=None, **fields):
+    case = TaylorGreenCase(model="VISC-03", n=N, **fields)
+    cfg = case.config()
+    if reorder:
+        cfg = dataclasses.replace(cfg, reorder_every=reorder)
+    solver = Solver(cfg, case.initial_flow(cfg))
+    budget = ModeBudget(lambda p: exact_velocity(p, 0.0, case.re), solver.volume)
+    if observe:
+        solver.observer = budget
+    for _ in range(steps):
+        solver.step()
+    return solver, budget
+
+
+def _amplitude(solver):
+    st = solver.state
+    m = exact_velocity(st.pos, 0.0, 100.0)
+    return (st.velocity * m).sum() / (m * m).sum()
+
+
+@pytest.mark.parametrize("fields", [{}, {"shift_carry": 2, "pressure_theta": 0.6}])
+def test_the_shares_sum_to_the_amplitude_change_measured_apart(fields):
+    """A stage the observer missed would leave the shares' sum short of ln a(t)/a(0)
+    measured from the states themselves (with a renumbering every 4 steps, which
+    must not count)."""
+    case_fields = dict(fields, amplitude=0.3)
+    solver, budget = _run(12, reorder=4, **case_fields)
+    case = TaylorGreenCase(model="VISC-03", n=N, **case_fields)
+    a0 = _amplitude(Solver(case.config(), case.initial_flow(case.config())))
+    measured = math.log(_amplitude(solver) / a0)
+    assert abs(sum(budget.sums.values()) - measured) < 1e-12 * abs(measured)
+    assert all(v != 0.0 for v in budget.sums.values()), budget.sums
+
+
+def test_the_first_steps_viscous_share_is_the_models_lattice_error_on_the_mode():
+    """On the lattice at t = 0 the velocity is the exact mode, so the prediction's
+    amplitude ratio is 1 + dt nu <L m, m>/<m, m> = 1 + dt b (1 + e), e the model's
+    error on the mode (viscous_term_error, computed apart from the solver)."""
+    solver, budget = _run(1)
+    e = viscous_term_error("VISC-03", _lattice(), solver.volume, solver.h)
+    dt = solver.dt
+    expected = math.log(1.0 + dt * B * (1.0 + e)) / (B * dt) - 1.0
+    share = budget.shares(B, dt)["viscous"]
+    assert abs(share - expected) < 1e-9, (share, expected)
+    # the lattice error is not zero at 32^2 (second order in h: -1.04 %), so the
+    # comparison can fail
+    assert e < -1e-3, e
+
+
+def _lattice():
+    from harness import particles
+    return particles.lattice(N, 2, pad=0)[0]
+
+
+def test_without_shifting_its_share_is_zero_and_observing_changes_nothing():
+    solver, budget = _run(6, shift_a=0.0)
+    assert budget.sums["shifting"] == 0.0
+    plain, _ = _run(6, observe=False, shift_a=0.0)
+    assert np.array_equal(plain.state.velocity, solver.state.velocity)
+    assert np.array_equal(plain.state.pos, solver.state.pos)
+
+
+def test_the_observer_sees_the_stages_in_order():
+    seen = []
+    case = TaylorGreenCase(model="VISC-03", n=N)
+    cfg = case.config()
+    solver = Solver(cfg, case.initial_flow(cfg), observer=lambda s, *a: seen.append(s))
+    solver.step()
+    solver.step()
+    assert seen == list(STAGES) * 2
+
+
+def test_the_budget_command_prints_rows_and_refuses_bad_fields_in_one_line(capsys):
+    from harness import cli
+
+    assert cli.main(["budget", "model=VISC-03", "n=16", "t_end=0.06", "--every", "0.02"]) == 0
+    out = capsys.readouterr().out.strip().splitlines()
+    rows = [line.split() for line in out[2:]]
+    assert len(rows) == 3 and abs(float(rows[-1][0]) - 0.06) < 0.01, out
+    # the sum column is the three shares' sum (to the printed digits)
+    for r in rows:
+        assert abs(sum(float(v) for v in r[1:4]) - float(r[4])) < 2e-3, r
+    for argv, what in ((["model=VISC-9", "n=16"], "unknown model"),
+                       (["model=VISC-03", "n=16", "bogus=1"], "unknown field 'bogus'"),
+                       (["model=VISC-03"], "give n"),
+                       (["model=VISC-03", "n"], "FIELD=VALUE")):
+        assert cli.main(["budget", *argv]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and what in err[0], err
