@@ -59,6 +59,49 @@ def test_one_sweep_lets_the_impulsive_start_find_the_hydrostatic_pressure():
     assert swept["pressure_error_max"] < 0.006
 
 
+def bottom_row_error_series(n, wall_pressure="adami", t_end=1.0):
+    """From p = 0 at rest with the CFL step (the hydrostatic case's configuration):
+    every step's mean of p - rho g depth over the fluid rows below y = 0.1, relative
+    to rho g H, with both sides' means removed (the tank is closed)."""
+    from harness.cases.isph_common import config_for
+
+    case = HydrostaticCase(model="VISC-03", n=n, start="impulsive", wall_pressure=wall_pressure)
+    pos, wall = tank_layout(n)
+    cfg = config_for(case, nu=case.nu, u_ref=1.0, gravity=(0.0, -1.0))
+    s = Solver(cfg, initial_state(pos, np.zeros_like(pos), wall),
+               domain=(np.zeros(2), np.ones(2)))
+    out = []
+    while s.state.t < t_end - 0.5 * s.dt:
+        s.step()
+        p, y = s.state.pressure[s.fluid], s.state.pos[s.fluid, 1]
+        err = (p - p.mean()) - (y.mean() - y)
+        out.append(err[y < 0.1].mean())
+    return np.array(out)
+
+
+def test_the_lagged_walls_impulsive_start_is_a_damped_oscillation_of_the_column():
+    """Why the hydrostatic gate fails from the impulsive start with the lagged walls,
+    and why it cannot be made to pass by resolution at the CFL step: the error is
+    the column's pressure gradient off by a factor that oscillates about 1, a damped
+    oscillation of the lagged iteration with about 30, 40 and 47-50 steps per
+    period at n = 20, 40, 60 (and the same number of steps at half the step), whose
+    amplitude falls by about 1/n per step.  At the CFL step (dt ~ 1/n) that is
+    about e^{-3t} whatever n, so at t = 1 the error is about 2 % times a cosine of
+    an n-dependent phase (measured 1.3, 2.1, 2.4 % at n = 20, 40, 60; scratch runs,
+    docs/verification-flows.md).  Asserted: the bottom rows' error changes sign
+    (a relaxation would not) and every swing is smaller than the one before; with
+    the walls solved in the PPE the same start has no swing above 1 % after the
+    first step."""
+    e = bottom_row_error_series(20)
+    crossings = np.flatnonzero(np.sign(e[1:]) != np.sign(e[:-1]))
+    assert len(crossings) >= 3, e
+    swings = [np.abs(seg).max() for seg in np.split(e, crossings + 1)]
+    assert all(b < a for a, b in zip(swings, swings[1:])), swings
+    assert swings[1] > 0.05, swings       # a real oscillation, not round-off
+    solved = bottom_row_error_series(20, wall_pressure="ppe")
+    assert np.abs(solved[1:]).max() < 0.01, np.abs(solved).max()
+
+
 def test_ppe_rows_annihilate_a_constant_with_the_walls():
     """Why pinning the level changes nothing: A 1 equals the wall term of a
     constant, row by row, so A (P_f + c) = -b + wall_term(P + c): wall data
