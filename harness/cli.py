@@ -7,7 +7,7 @@ Exit status 1 means the work ran but a case failed or a gate did not pass.
 from __future__ import annotations
 
 import argparse
-import dataclasses
+import math
 import os
 import sys
 from pathlib import Path
@@ -336,40 +336,45 @@ def _field_value(text):
 
 
 def cmd_budget(args) -> int:
-    from .cases import CaseError
     from .cases.taylor_green import TaylorGreenCase, amplitude_budget
+    from .isph.budget import BudgetUndefined
     from .isph.solver import SolverDiverged
+    from .suite import SuiteError, _expand_cases
 
     fields = {}
     for item in args.fields:
         name, sep, value = item.partition("=")
+        name = name.strip()
         if not sep or not name:
             raise UserError(f"{item!r}: give each case field as FIELD=VALUE")
-        fields[name.strip()] = _field_value(value.strip())
-    known = {f.name for f in dataclasses.fields(TaylorGreenCase)}
-    unknown = sorted(set(fields) - known)
-    if unknown:
-        raise UserError(f"taylor_green case: unknown field {unknown[0]!r}; known: "
-                        f"{', '.join(sorted(known))}")
-    missing = sorted({"model", "n"} - set(fields))
-    if missing:
-        raise UserError(f"taylor_green case: give {' and '.join(missing)}, e.g. model=VISC-03 n=50")
+        if name in fields:
+            raise UserError(f"{name} given twice")
+        fields[name] = _field_value(value.strip())
+    if any(isinstance(v, list) for v in fields.values()):
+        raise UserError("one case at a time: give each field one value, not a list")
+    # the same checks as a suite file's [[cases]] table (types, names, ranges)
     try:
-        case = TaylorGreenCase(**fields)
-    except CaseError as exc:
-        raise UserError(f"taylor_green case: {exc}") from None
-    if not args.every > 0:
-        raise UserError(f"--every {args.every}: must be > 0")
-    print(f"{case.label()}: shares of the vortex amplitude's decay-rate error, % "
-          f"(> 0: decays too fast)")
-    print(f"{'t':>7}  {'viscous':>8}  {'projection':>10}  {'shifting':>8}  {'sum':>8}")
+        (case,) = _expand_cases("harness budget", TaylorGreenCase, {}, [fields])
+    except SuiteError as exc:
+        where = "harness budget: cases[0]"
+        raise UserError(str(exc).replace(f"{where}.", "harness budget: ")
+                        .replace(f"{where}: ", "harness budget: ")) from None
+    if not (math.isfinite(args.every) and args.every > 0):
+        raise UserError(f"--every {args.every}: must be a positive finite time")
+    header = (f"{case.label()}: shares of the vortex amplitude's decay-rate error, % "
+              f"(> 0: decays too fast)\n"
+              f"{'t':>7}  {'viscous':>8}  {'projection':>10}  {'shifting':>8}  {'sum':>8}")
     try:
-        for t, sh in amplitude_budget(case, args.every):
+        for k, (t, sh) in enumerate(amplitude_budget(case, args.every)):
+            if k == 0:
+                print(header)
             print(f"{t:7.3f}  {100 * sh['viscous']:+8.3f}  {100 * sh['projection']:+10.3f}"
                   f"  {100 * sh['shifting']:+8.3f}  {100 * sh['total']:+8.3f}", flush=True)
-    except SolverDiverged as exc:
+    except (SolverDiverged, BudgetUndefined) as exc:     # the run's outcome
         print(f"harness: {case.label()}: {exc}", file=sys.stderr)
         return EXIT_FAIL
+    except ValueError as exc:     # t_end below half a step, a bad configuration
+        raise UserError(f"{case.label()}: {exc}") from None
     return 0
 
 

@@ -36,17 +36,46 @@ def _amplitude(solver):
 
 
 @pytest.mark.parametrize("fields", [{}, {"shift_carry": 2, "pressure_theta": 0.6}])
-def test_the_shares_sum_to_the_amplitude_change_measured_apart(fields):
-    """A stage the observer missed would leave the shares' sum short of ln a(t)/a(0)
-    measured from the states themselves (with a renumbering every 4 steps, which
-    must not count)."""
+def test_every_stage_gets_a_share_and_a_renumbering_none(fields):
+    """The shares telescope, so their sum is ln a(t)/a(0) by construction (checked
+    against the states themselves, which also checks the first stage seen); what
+    this test can catch is a stage that reports nothing (its share stays exactly 0)
+    and a change between steps: the renumbering every 4 steps only reorders sums,
+    so the ``between`` share must stay at round-off."""
     case_fields = dict(fields, amplitude=0.3)
     solver, budget = _run(12, reorder=4, **case_fields)
     case = TaylorGreenCase(model="VISC-03", n=N, **case_fields)
     a0 = _amplitude(Solver(case.config(), case.initial_flow(case.config())))
     measured = math.log(_amplitude(solver) / a0)
     assert abs(sum(budget.sums.values()) - measured) < 1e-12 * abs(measured)
-    assert all(v != 0.0 for v in budget.sums.values()), budget.sums
+    assert abs(budget.sums["between"]) < 1e-12 * abs(measured), budget.sums
+    assert all(budget.sums[k] != 0.0 for k in ("viscous", "projection", "shifting")), budget.sums
+
+
+def test_the_viscous_stage_comes_before_the_old_pressures_explicit_part():
+    """With pressure_theta < 1 the second step's u* also holds -(1 - theta) dt grad p_n;
+    the viscous stage must see u_n + dt nu lap u_n only (computed here apart, with a
+    neighbour list of its own: equal to round-off), and the explicit part is far
+    above round-off, so seeing it would fail the comparison."""
+    from harness import operators
+    from harness.kernels import support_radius
+    from harness.neighbours import find_neighbours
+
+    case = TaylorGreenCase(model="VISC-03", n=N, pressure_theta=0.6, amplitude=0.3)
+    cfg = case.config()
+    solver = Solver(cfg, case.initial_flow(cfg))
+    solver.step()
+    st = solver.state
+    nb = find_neighbours(st.pos, support_radius(cfg.kernel, solver.h), period=(1.0, 1.0))
+    expected = st.velocity + solver.dt * cfg.nu * operators.laplacian(
+        cfg.model, st.pos, st.velocity, solver.volume, solver.h, kernel=cfg.kernel,
+        eta=cfg.eta, neighbours=nb)
+    seen = {}
+    solver.observer = lambda stage, pos, vel, fluid: seen.setdefault(stage, vel.copy())
+    explicit = solver.dt * (1 - cfg.pressure_theta) * np.abs(st.grad_p).max()
+    solver.step()
+    assert np.abs(seen["viscous"] - expected).max() < 1e-12
+    assert explicit > 1e-6, explicit
 
 
 def test_the_first_steps_viscous_share_is_the_models_lattice_error_on_the_mode():
@@ -98,9 +127,15 @@ def test_the_budget_command_prints_rows_and_refuses_bad_fields_in_one_line(capsy
     for r in rows:
         assert abs(sum(float(v) for v in r[1:4]) - float(r[4])) < 2e-3, r
     for argv, what in ((["model=VISC-9", "n=16"], "unknown model"),
-                       (["model=VISC-03", "n=16", "bogus=1"], "unknown field 'bogus'"),
-                       (["model=VISC-03"], "give n"),
-                       (["model=VISC-03", "n"], "FIELD=VALUE")):
+                       (["model=VISC-03", "n=16", "bogus=1"], "bogus: unknown parameter"),
+                       (["model=VISC-03"], "missing required parameter 'n'"),
+                       (["model=VISC-03", "n"], "FIELD=VALUE"),
+                       (["model=VISC-03", "n=abc"], "n = 'abc': expected int"),
+                       (["model=VISC-03", "n=16.5"], "expected int"),
+                       (["model=VISC-03", "n=16", "t_end=inf"], "finite"),
+                       (["model=VISC-03", "n=16", "n=20"], "n given twice"),
+                       (["model=VISC-03", "n=16", "t_end=0.001"], "less than half a step"),
+                       (["model=VISC-03", "n=16", "--every", "inf"], "--every inf")):
         assert cli.main(["budget", *argv]) == 2
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and what in err[0], err

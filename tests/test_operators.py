@@ -482,8 +482,9 @@ def test_corrected_models_on_a_deformed_lattice_follow_their_taylor_closed_forms
       because Q_abcc = M4_ab.
     A flow's strain leaves such layouts, and the Taylor-Green mode's Hessian has an
     off-diagonal part (d^2 u / dx dy = 4 pi^2 v), which these errors see.  For a
-    pure d^2/dx dy Hessian on the 10-15 % deformations here, VISC-01 and VISC-03 are
-    off by about 2 % of |H_xy| and VISC-04 by about 1 % (a scratch run)."""
+    pure d^2/dx dy Hessian VISC-01 and VISC-03 are off by 1.8-1.9 % of |H_xy| and
+    VISC-04 by 1.0-1.1 % on the 2D diagonal stretch and shear, 1.05 and 0.67 % on the
+    3D shear, and exact on the axis-aligned stretches (scratch runs)."""
     deform = DEFORMATIONS[dim][k]
     pos, vol, h, targets = _deformed_lattice(dim, deform)
     i = targets[len(targets) // 2]

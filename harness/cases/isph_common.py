@@ -64,7 +64,8 @@ def validate_common(case):
     require(case.model in ALL_MODELS, "model", case.model,
             f"unknown model; known: {', '.join(ALL_MODELS)}")
     require(case.n >= 4, "n", case.n, "particles per unit length must be >= 4")
-    require(case.t_end > 0, "t_end", case.t_end, "must be > 0")
+    require(math.isfinite(case.t_end) and case.t_end > 0, "t_end", case.t_end,
+            "must be a finite number > 0")
     require(case.kernel in KERNELS, "kernel", case.kernel, f"one of {tuple(KERNELS)}")
     require(case.h_factor > 0, "h_factor", case.h_factor, "must be > 0")
     require(case.dt >= 0, "dt", case.dt, "must be >= 0 (0: from the CFL and viscous limits)")

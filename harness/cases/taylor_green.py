@@ -108,33 +108,29 @@ def viscous_term_error(model, pos, volume, h, kernel="cubic", eta=None, re=100.0
 def amplitude_budget(case, every):
     """Run ``case`` (no checkpoints, nothing stored) with a
     :class:`harness.isph.budget.ModeBudget` on the vortex and yield (t, shares)
-    every ``every`` time units and at the end: each sub-step's share of the
-    amplitude's decay-rate error (``harness budget``)."""
+    every ``every`` time units (rounded to whole steps, at least one) and at the end:
+    each sub-step's share of the amplitude's decay-rate error (``harness budget``).
+    ValueError for an ``every`` that is not a positive finite number or a run
+    shorter than half a step."""
     from ..isph.budget import ModeBudget
 
+    if not (math.isfinite(every) and every > 0):
+        raise ValueError(f"every = {every}: must be a positive finite time")
     cfg = case.config()
     solver = Solver(cfg, case.initial_flow(cfg))
+    last = int(round(case.t_end / solver.dt))
+    if last < 1:
+        raise ValueError(f"t_end = {case.t_end:g} is less than half a step "
+                         f"(dt = {solver.dt:.3g}): nothing to run")
     budget = ModeBudget(lambda pos: exact_velocity(pos, 0.0, case.re), solver.volume)
     solver.observer = budget
     rate = -8.0 * math.pi**2 / case.re
-    rows = []
-    marks = iter(every * k for k in range(1, 10**9))
-    mark = next(marks)
-    last = int(round(case.t_end / solver.dt))
-
-    def row(s):
-        nonlocal mark
-        if s.state.t >= mark - 1e-9 * every or s.state.step == last:
-            rows.append((s.state.t, budget.shares(rate, s.state.t)))
-            while mark <= s.state.t + 1e-9 * every:
-                mark = next(marks)
-        return False
-
-    # run in legs so that rows come out as they are reached
+    per = max(1, int(round(every / solver.dt)))
     while solver.state.step < last:
-        solver.run(min(case.t_end, mark + 0.5 * solver.dt), callback=row)
-        yield from rows
-        rows.clear()
+        target = min(last, (solver.state.step // per + 1) * per)
+        while solver.state.step < target:
+            solver.step()
+        yield solver.state.t, budget.shares(rate, solver.state.t)
 
 
 #: steps between checkpoints (rounded down to a multiple of the AMG rebuild interval,
@@ -157,7 +153,8 @@ class TaylorGreenCase(ISPHCase):
     def __post_init__(self):
         super().__post_init__()
         require_period_fits(self)
-        require(self.re > 0, "re", self.re, "must be > 0")
+        require(math.isfinite(self.re) and self.re > 0, "re", self.re,
+                "must be a finite number > 0")
         require(0 <= self.amplitude <= 1, "amplitude", self.amplitude, "must lie in [0, 1]")
         # a periodic box has no walls: another value would be a new case id for the
         # same run

@@ -108,7 +108,9 @@ class Solver:
         #: modifies positions/velocities in place and returns how many it moved
         self.constraint = constraint
         #: optional diagnostic observer(stage, pos, velocity, fluid), called at the
-        #: stages of harness.isph.budget.STAGES in every step; it must not modify them
+        #: stages of harness.isph.budget.STAGES in every step with the step's own
+        #: arrays: valid only during the call (the step goes on changing them), and
+        #: the observer must not modify them
         self.observer = observer
         self.reflections = int(state.series.get("reflections", [0])[-1]) \
             if state.series.get("reflections") else 0
