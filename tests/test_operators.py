@@ -511,3 +511,75 @@ def test_corrected_models_on_a_deformed_lattice_follow_their_taylor_closed_forms
             assert err03 > 1e-3 and err04 > 1e-4, (err03, err04)
         else:
             assert err03 < 1e-9 and err04 < 1e-9, (err03, err04)
+
+
+def _third_moment(pos, vol, h, i, dim):
+    """VISC-04's M = sum q r^2 x x^T and T = sum q x x x about particle i (q as in
+    :func:`_moments`), with the neighbours found by distance."""
+    from harness.kernels import f_c, kernel_constants, kernel_id
+    kc = kernel_constants(kernel_id("cubic"), h, dim)
+    x = pos - pos[i]
+    r2 = (x * x).sum(1)
+    near = (r2 > 0) & (r2 < op.support_radius("cubic", h) ** 2)
+    x, r2 = x[near], r2[near]
+    v = np.broadcast_to(vol, (len(pos),))[near]
+    q = v * np.array([f_c(kc, np.sqrt(s)) for s in r2]) / (r2 + (op.ETA_FACTOR * h) ** 2)
+    return np.einsum("j,ja,jb->ab", q * r2, x, x), np.einsum("j,ja,jb,jc->abc", q, x, x, x)
+
+
+def _graded_lattice(n, dim, eps=0.3):
+    """A padded lattice mapped by x -> x + eps sin(2 pi x) / (2 pi) on every axis: a
+    smooth, monotone grading of the spacing by +-eps, with the volumes to match."""
+    pos, inside, dx, h = make_lattice(n, dim)
+    graded = pos + eps * np.sin(2 * np.pi * pos) / (2 * np.pi)
+    vol = dx**dim * np.prod(1 + eps * np.cos(2 * np.pi * pos), axis=1)
+    return graded, vol, inside, dx, h
+
+
+@pytest.mark.parametrize("dim,n,layout", [(2, 24, "disordered"), (2, 24, "graded"),
+                                          (3, 8, "disordered"), (3, 8, "graded")])
+def test_visc04_of_a_linear_field_is_its_first_order_term_on_any_layout(dim, n, layout):
+    """VISC-04 = -2 M^{-1} : sum_j q x x (u_i - u_j); for u = g . x + c the difference is
+    -g . x exactly, so VISC-04 = 2 M^{-1}_ab T_abc g_c with T = sum q x x x: the
+    first-order Taylor term, which VISC-03 removes with the corrected gradient and
+    VISC-04 keeps.  It vanishes where the neighbourhood is centrosymmetric (a lattice
+    and its affine images), not on disordered or graded particles."""
+    if layout == "disordered":
+        pos, inside, dx, h = make_lattice(n, dim, amplitude=0.5, seed=4)
+        vol = np.full(len(pos), dx**dim)
+    else:
+        pos, vol, inside, dx, h = _graded_lattice(n, dim)
+    g = np.array([1.5, -2.0, 0.7])[:dim]
+    f = pos @ g + 0.3
+    rows = np.flatnonzero(inside)[:: max(1, inside.sum() // 25)]
+    lap = op.laplacian("VISC-04", pos, f, vol, h, targets=rows)
+    for i in rows:
+        m, t = _third_moment(pos, vol, h, i, dim)
+        predicted = 2.0 * np.einsum("ab,abc,c->", np.linalg.inv(m), t, g)
+        assert abs(lap[i] - predicted) < 1e-9 * np.linalg.norm(g) / dx, (i, lap[i], predicted)
+    # not round-off: the first-order term is there to be seen
+    assert np.abs(lap[rows]).max() > 1e-2 * np.linalg.norm(g), np.abs(lap[rows]).max()
+
+
+def test_visc04_first_order_error_does_not_converge_on_a_smoothly_graded_lattice():
+    """The first-order term on a smoothly graded layout: the neighbourhood's odd
+    moment T / M is O(h |grad s| / s) (s the local spacing) and M^{-1} T g carries
+    1/h, so VISC-04's error for a linear field is O(|grad s| / s |g|), the same at
+    every n.  Measured (eps = 0.3, u = x, exact 0): RMS 0.135, 0.182, 0.204 over the
+    interior at n = 20, 40, 80, approaching a limit, not falling; VISC-03 is exact
+    there.  This is what a flow does to
+    the layout (its strain varies smoothly): in Taylor-Green at 100² the term is
+    +0.56 % of the vortex's Laplacian on the layout at t = 1, and with the lattice
+    value (-0.11 %) it accounts for VISC-04's whole error there
+    (docs/verification-flows.md)."""
+    rms4, rms3 = [], []
+    for n in (20, 40, 80):
+        pos, vol, inside, dx, h = _graded_lattice(n, 2)
+        f = pos[:, 0].copy()
+        core = inside & (np.abs(pos - 0.5).max(axis=1) < 0.4)
+        for model, out in (("VISC-04", rms4), ("VISC-03", rms3)):
+            lap = op.laplacian(model, pos, f, vol, h, targets=np.flatnonzero(core))
+            out.append(np.sqrt(np.mean(lap[core] ** 2)))
+    assert min(rms4) > 1e-2, rms4                # the grading's size, far above round-off
+    assert rms4[2] > 0.7 * rms4[0], rms4         # and it does not fall with n
+    assert max(rms3) < 1e-8 * 80, rms3           # VISC-03: exact for linear fields
