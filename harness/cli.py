@@ -117,7 +117,11 @@ def build_parser() -> argparse.ArgumentParser:
                                    "viscous prediction, the projection (pressure impulse and "
                                    "advection) and the shifting in the error of the vortex "
                                    "amplitude's decay rate, and their sum "
-                                   "(harness/isph/budget.py). Nothing is stored.")
+                                   "(harness/isph/budget.py); last, the part of the "
+                                   "projection's share that is the time step's "
+                                   "first-order error (closed form, "
+                                   "cases/taylor_green.py:projection_time_share). "
+                                   "Nothing is stored.")
     p.add_argument("fields", nargs="+", metavar="FIELD=VALUE",
                    help="case fields, e.g. model=VISC-04 n=100 amplitude=0.5 "
                         "pressure_theta=0.6 (values as in TOML; bare words are strings)")
@@ -363,13 +367,15 @@ def cmd_budget(args) -> int:
         raise UserError(f"--every {args.every}: must be a positive finite time")
     header = (f"{case.label()}: shares of the vortex amplitude's decay-rate error, % "
               f"(> 0: decays too fast)\n"
-              f"{'t':>7}  {'viscous':>8}  {'projection':>10}  {'shifting':>8}  {'sum':>8}")
+              f"{'t':>7}  {'viscous':>8}  {'projection':>10}  {'shifting':>8}  {'sum':>8}"
+              f"  {'projection, the time step':>25}")
     try:
         for k, (t, sh) in enumerate(amplitude_budget(case, args.every)):
             if k == 0:
                 print(header)
             print(f"{t:7.3f}  {100 * sh['viscous']:+8.3f}  {100 * sh['projection']:+10.3f}"
-                  f"  {100 * sh['shifting']:+8.3f}  {100 * sh['total']:+8.3f}", flush=True)
+                  f"  {100 * sh['shifting']:+8.3f}  {100 * sh['total']:+8.3f}"
+                  f"  {100 * sh['projection_time']:+25.3f}", flush=True)
     except (SolverDiverged, BudgetUndefined) as exc:     # the run's outcome
         print(f"harness: {case.label()}: {exc}", file=sys.stderr)
         return EXIT_FAIL

@@ -126,6 +126,14 @@ def test_the_budget_command_prints_rows_and_refuses_bad_fields_in_one_line(capsy
     # the sum column is the three shares' sum (to the printed digits)
     for r in rows:
         assert abs(sum(float(v) for v in r[1:4]) - float(r[4])) < 2e-3, r
+    # the last column: the projection's time error in closed form, at each row's step
+    from harness.cases.taylor_green import projection_time_share
+    dt = TaylorGreenCase(model="VISC-03", n=16).config().time_step()
+    for r in rows:
+        steps = round(float(r[0]) / dt)
+        assert float(r[5]) == pytest.approx(100 * projection_time_share(dt, 100.0, steps),
+                                            abs=1e-3), r
+        assert float(r[5]) > 0.1, r     # 0.3-0.5 % at 16^2's step: not a column of zeros
     for argv, what in ((["model=VISC-9", "n=16"], "unknown model"),
                        (["model=VISC-03", "n=16", "bogus=1"], "bogus: unknown parameter"),
                        (["model=VISC-03"], "missing required parameter 'n'"),

@@ -105,11 +105,41 @@ def viscous_term_error(model, pos, volume, h, kernel="cubic", eta=None, re=100.0
     return float((lap * target).sum() / (target * target).sum() - 1.0)
 
 
+def projection_time_share(dt, re, steps, theta=1.0):
+    """The projection step's first-order time error in the vortex's amplitude after
+    ``steps`` steps of ``dt``, as a share of the decay-rate error (closed form; > 0:
+    decays too fast).  ``harness budget`` prints it beside the projection's share.
+
+    The step takes the pressure impulse at the predicted positions r* (Eqs. 8-11;
+    with ``pressure_theta`` < 1, a share 1 - theta of it from the old pressure at
+    r_n), where the midpoint of the move would make it second order.  Along a
+    particle's path r* - r_{n+1/2} = dt u / 2 + O(dt^2), so the impulse is off by
+    (2 theta - 1) (dt^2 / 2) (u . grad) grad p / rho.  For the vortex u = A m,
+    p / rho = -(A^2 / 4) (cos 2kx + cos 2ky) with k = 2 pi, and (u . grad) grad p / rho
+    has the projection A^3 k^2 / 2 on m (<m, m> = 1/2 over the box); so each step
+    changes ln A by -(2 theta - 1) k^2 dt^2 A^2 / 4 beyond the exact change.  The
+    first step projects fully (theta = 1: there is no old pressure).  Summed with
+    A = e^{b t_n} and divided by b t, at theta = 1 this is dt Re <A^2> / 8 to first
+    order, <A^2> the mean over the run: 0.80 % at 100^2 to t = 2 with the step the
+    suites take there (dt = 0.0021), 2.45 % at 50^2 (dt = 0.0065).  Checked against
+    the scheme with exact (spectral) spatial operators and against the solver's own
+    first steps: tests/test_isph_time_error.py."""
+    if steps <= 0:
+        return 0.0
+    k2 = (2.0 * math.pi) ** 2
+    b = -8.0 * math.pi**2 / re
+    n = np.arange(steps)
+    weight = np.where(n == 0, 1.0, 2.0 * theta - 1.0)
+    change = -(weight * k2 * dt**2 * np.exp(2.0 * b * n * dt) / 4.0).sum()
+    return float(change / (b * steps * dt))
+
+
 def amplitude_budget(case, every):
     """Run ``case`` (no checkpoints, nothing stored) with a
     :class:`harness.isph.budget.ModeBudget` on the vortex and yield (t, shares)
     every ``every`` time units (rounded to whole steps, at least one) and at the end:
-    each sub-step's share of the amplitude's decay-rate error (``harness budget``).
+    each sub-step's share of the amplitude's decay-rate error (``harness budget``),
+    and as ``projection_time`` the projection's time error (:func:`projection_time_share`).
     ValueError for an ``every`` that is not a positive finite number or a run
     shorter than half a step."""
     from ..isph.budget import ModeBudget
@@ -130,7 +160,10 @@ def amplitude_budget(case, every):
         target = min(last, (solver.state.step // per + 1) * per)
         while solver.state.step < target:
             solver.step()
-        yield solver.state.t, budget.shares(rate, solver.state.t)
+        shares = budget.shares(rate, solver.state.t)
+        shares["projection_time"] = projection_time_share(
+            solver.dt, case.re, int(solver.state.step), case.pressure_theta)
+        yield solver.state.t, shares
 
 
 #: steps between checkpoints (rounded down to a multiple of the AMG rebuild interval,
