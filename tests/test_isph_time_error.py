@@ -6,14 +6,18 @@ The step takes the pressure impulse at the predicted positions r*, not at the
 move's midpoint, so each step changes the vortex's ln amplitude by
 -(2 theta - 1) k^2 dt^2 A^2 / 4 beyond the exact change (k = 2 pi).  Everything
 else in the step (the PPE's density term, the shifting) is switched off here so
-that only this term is left to measure."""
+that only this term is left to measure.  It is the amplitude's side of the
+projection's kinetic-energy loss that tests/test_isph_pressure_theta.py checks over
+six steps to 20 %; here the amplitude (what the decay-rate gates see) is checked step
+by step to 2 %, and the closed form by a second method (exact operators)."""
 import dataclasses
 import math
 
 import numpy as np
 import pytest
 
-from harness.cases.taylor_green import TaylorGreenCase, exact_velocity, projection_time_share
+from harness.cases.taylor_green import (TaylorGreenCase, decay_rate_time_error, exact_velocity,
+                                        projection_time_share)
 from harness.isph import Solver
 from harness.isph.budget import ModeBudget
 
@@ -131,3 +135,22 @@ def test_the_share_is_dt_re_mean_a_squared_over_8():
         first = K**2 * dt**2 / 4.0 / (-b * steps * dt)
         assert abs(at_06 - (0.2 * (expected - first) + first)) < 0.02 * expected
     assert projection_time_share(0.002, RE, 0) == 0.0
+
+
+def test_the_time_error_in_the_fitted_decay_rate():
+    """decay_rate_time_error fits the metric's log KE line to the closed form's
+    amplitude: over a short run (A^2 within 2 % of 1) the slope's error is
+    pi^2 dt / |b| = dt Re / 8 at theta = 1, and 2 theta - 1 of that after the first
+    step otherwise.  Over the whole run at 100^2 (dt = 0.0021, t = 2; the records'
+    series has 200 times) it is +0.69 %, below the amplitude share's +0.80 %: the
+    error grows as the integral of A^2, concave in t, and a line fitted to a concave
+    curve has a smaller slope than its chord."""
+    t = np.linspace(0.0, 0.01, 101)
+    dt = 1e-4
+    expected = dt * RE / 8.0
+    assert decay_rate_time_error(t, dt, RE) == pytest.approx(expected, rel=0.02)
+    assert decay_rate_time_error(t, dt, RE, theta=0.6) == pytest.approx(0.2 * expected,
+                                                                         rel=0.05)
+    full = decay_rate_time_error(np.linspace(0.0, 2.0, 200), 0.0021125, RE)
+    chord = projection_time_share(0.0021125, RE, round(2.0 / 0.0021125))
+    assert 0.5 * chord < full < chord, (full, chord)

@@ -117,8 +117,12 @@ def projection_time_share(dt, re, steps, theta=1.0):
     (2 theta - 1) (dt^2 / 2) (u . grad) grad p / rho.  For the vortex u = A m,
     p / rho = -(A^2 / 4) (cos 2kx + cos 2ky) with k = 2 pi, and (u . grad) grad p / rho
     has the projection A^3 k^2 / 2 on m (<m, m> = 1/2 over the box); so each step
-    changes ln A by -(2 theta - 1) k^2 dt^2 A^2 / 4 beyond the exact change.  The
-    first step projects fully (theta = 1: there is no old pressure).  Summed with
+    changes ln A by -(2 theta - 1) k^2 dt^2 A^2 / 4 = -(2 theta - 1) pi^2 dt^2 A^2
+    beyond the exact change.  That is the amplitude's side of the projection's
+    kinetic-energy loss dt^2 |grad p|^2 / rho^2 per step (docs/verification-flows.md,
+    "The projection's energy loss": |grad p|^2 / rho^2 = 2 pi^2 A^2 |u|^2 here, so
+    ln KE loses 2 pi^2 dt^2 A^2 per step, twice ln A's loss).  The first step
+    projects fully (theta = 1: there is no old pressure).  Summed with
     A = e^{b t_n} and divided by b t, at theta = 1 this is dt Re <A^2> / 8 to first
     order, <A^2> the mean over the run: 0.80 % at 100^2 to t = 2 with the step the
     suites take there (dt = 0.0021), 2.45 % at 50^2 (dt = 0.0065).  Checked against
@@ -126,12 +130,31 @@ def projection_time_share(dt, re, steps, theta=1.0):
     first steps: tests/test_isph_time_error.py."""
     if steps <= 0:
         return 0.0
-    k2 = (2.0 * math.pi) ** 2
+    b = -8.0 * math.pi**2 / re
+    return float(projection_time_ln_error(dt, re, steps, theta)[-1] / (b * steps * dt))
+
+
+def projection_time_ln_error(dt, re, steps, theta=1.0):
+    """ln A's error from the projection's first-order time error after 0, 1, ...,
+    ``steps`` steps (:func:`projection_time_share`): the sum over the steps so far of
+    -(2 theta - 1) pi^2 dt^2 A_n^2 (theta = 1 in the first), A_n = e^{b n dt}."""
     b = -8.0 * math.pi**2 / re
     n = np.arange(steps)
     weight = np.where(n == 0, 1.0, 2.0 * theta - 1.0)
-    change = -(weight * k2 * dt**2 * np.exp(2.0 * b * n * dt) / 4.0).sum()
-    return float(change / (b * steps * dt))
+    per_step = -weight * math.pi**2 * dt**2 * np.exp(2.0 * b * n * dt)
+    return np.concatenate([[0.0], np.cumsum(per_step)])
+
+
+def decay_rate_time_error(t, dt, re, theta=1.0):
+    """The projection's first-order time error (:func:`projection_time_share`) as it
+    shows in the recorded metric: :func:`decay_rate_error` of the kinetic energy
+    e^{2 b t + 2 e(t)} at the record's series times ``t``, e(t) the ln-amplitude
+    error of the round(t / dt) steps taken by then (signed; > 0: too fast)."""
+    t = np.asarray(t, dtype=float)
+    steps = np.rint(t / dt).astype(np.int64)
+    ln_error = projection_time_ln_error(dt, re, int(steps.max()), theta)[steps]
+    b = -8.0 * math.pi**2 / re
+    return decay_rate_error(t, np.exp(2.0 * b * t + 2.0 * ln_error), re)
 
 
 def amplitude_budget(case, every):

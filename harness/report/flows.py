@@ -52,6 +52,9 @@ DIAGNOSTICS = {
                      ("decay_rate_error_late",
                       "the same fitted over t >= t_end / 2 only (signed; records "
                       "before 2026-12-22: from their stored 200-point series)"),
+                     ("decay_rate_error_time",
+                      "of the signed error, the projection's first-order time error "
+                      "(closed form: the impulse at r*, not the move's midpoint)"),
                      ("amplitude_error_final", "amplitude error at t_end (signed)"),
                      ("l1_residual_error_final", "L1 error beside the amplitude at t_end"),
                      ("viscous_term_error_final",
@@ -68,10 +71,13 @@ EXTRA = [("solver_wall_s", "solver wall time (s)"), ("time_per_step_s", "time pe
 def _derived(df, kind):
     """Diagnostics that follow from a record's fields, filled in for records written
     before they were recorded: the signed decay-rate error, and its fit over the second
-    half of the run from the record's (thinned) kinetic-energy series."""
+    half of the run from the record's (thinned) kinetic-energy series; and the
+    part of the signed error that is the projection's first-order time error, from
+    the record's step, Re, pressure_theta (1 before the field) and series times
+    (harness.cases.taylor_green.decay_rate_time_error)."""
     if kind != "taylor_green" or "decay_rate" not in df:
         return df
-    from ..cases.taylor_green import decay_rate_error
+    from ..cases.taylor_green import decay_rate_error, decay_rate_time_error
 
     df = df.copy()
     df["decay_rate_error_signed"] = df["decay_rate"] / df["decay_rate_exact"] - 1.0
@@ -81,6 +87,13 @@ def _derived(df, kind):
         late[i] = decay_rate_error(df.at[i, "series_t"], df.at[i, "series_ke"],
                                    df.at[i, "re"], 0.5 * df.at[i, "t_end"])
     df["decay_rate_error_late"] = late
+    timed = pd.Series(np.nan, index=df.index)
+    if "series_t" in df and "dt_used" in df:
+        theta = df.get("pressure_theta", pd.Series(1.0, index=df.index)).fillna(1.0)
+        for i in df.index[df["series_t"].notna() & df["dt_used"].notna()]:
+            timed[i] = decay_rate_time_error(df.at[i, "series_t"], df.at[i, "dt_used"],
+                                             df.at[i, "re"], theta[i])
+    df["decay_rate_error_time"] = timed
     return df
 
 
