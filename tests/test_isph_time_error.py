@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 
 from harness.cases.taylor_green import (TaylorGreenCase, decay_rate_time_error, exact_velocity,
-                                        projection_time_share)
+                                        projection_time_ln_error, projection_time_share)
 from harness.isph import Solver
 from harness.isph.budget import ModeBudget
 
@@ -114,26 +114,47 @@ def test_the_solvers_first_projection_is_the_time_error(dt):
 def test_pressure_theta_scales_the_time_error_by_two_theta_minus_one(theta):
     """The second step takes 1 - theta of the impulse from the old pressure at r_n,
     which moves the impulse's centre by (1 - theta) dt and its error by the factor
-    2 theta - 1 (0.5, 0.2, 0): measured 0.499, 0.201, 0.002 times theta = 1's, within
-    the 0.05 that the deforming lattice's second step leaves at theta = 1 (0.995)."""
+    2 theta - 1 (0.5, 0.2, 0): measured 0.499-0.504, 0.201-0.203, 0.002 times theta =
+    1's, within the 0.05 that the deforming lattice's second step leaves at theta = 1
+    (0.995-1.006 measured)."""
     (first, second), amplitude = _first_steps(50, DT_CFL_50, theta, steps=2)
     assert abs(first / _closed_form(DT_CFL_50, 1.0) - 1.0) < 0.02, first
     ratio = second / _closed_form(DT_CFL_50, amplitude)
     assert abs(ratio - (2.0 * theta - 1.0)) < 0.05, ratio
 
 
+def test_the_steps_are_weighted_and_counted_as_the_solver_takes_them():
+    """Two steps written out: the first projects fully whatever theta (the solver has
+    no old pressure then), the second has weight 2 theta - 1 and the amplitude of its
+    start, e^{b dt}; and the fitted metric over one step of two series points is the
+    share of that step exactly (a line through two points)."""
+    dt, b = 0.01, -8.0 * math.pi**2 / RE
+    for theta in (1.0, 0.6):
+        ln_error = projection_time_ln_error(dt, RE, 2, theta)
+        expected = [0.0, -math.pi**2 * dt**2,
+                    -math.pi**2 * dt**2 * (1.0 + (2.0 * theta - 1.0) * math.exp(2 * b * dt))]
+        assert np.allclose(ln_error, expected, rtol=1e-14, atol=0.0), (theta, ln_error)
+        assert projection_time_share(dt, RE, 1, theta) == pytest.approx(dt * RE / 8.0,
+                                                                         rel=1e-12)
+    assert decay_rate_time_error([0.0, dt], dt, RE, 0.6) == pytest.approx(dt * RE / 8.0,
+                                                                          rel=1e-9)
+    assert math.isnan(decay_rate_time_error([], dt, RE))
+    assert math.isnan(decay_rate_time_error([0.5], dt, RE))
+
+
 def test_the_share_is_dt_re_mean_a_squared_over_8():
     """The summed closed form against its integral dt Re <A^2> / 8 (theta = 1) and
-    (2 theta - 1) times it after the first step, to first order in dt."""
+    (2 theta - 1) times it after the first step: the sum and the integral differ at
+    first order in b dt (0.2-0.5 % here), so 1 %."""
     b = -8.0 * math.pi**2 / RE
     for dt, t in ((0.0021125, 2.0), (0.0065, 1.0)):
         steps = round(t / dt)
         mean_a2 = (1.0 - math.exp(2.0 * b * steps * dt)) / (-2.0 * b * steps * dt)
         expected = dt * RE * mean_a2 / 8.0
-        assert abs(projection_time_share(dt, RE, steps) / expected - 1.0) < 0.02
+        assert abs(projection_time_share(dt, RE, steps) / expected - 1.0) < 0.01
         at_06 = projection_time_share(dt, RE, steps, theta=0.6)
         first = K**2 * dt**2 / 4.0 / (-b * steps * dt)
-        assert abs(at_06 - (0.2 * (expected - first) + first)) < 0.02 * expected
+        assert abs(at_06 - (0.2 * (expected - first) + first)) < 0.01 * 0.2 * expected
     assert projection_time_share(0.002, RE, 0) == 0.0
 
 

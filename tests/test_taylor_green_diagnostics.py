@@ -91,3 +91,23 @@ def test_the_report_derives_the_late_fit_for_records_written_without_it():
     df = _derived(pd.DataFrame([old, new]), "taylor_green")
     assert df["decay_rate_error_late"].tolist() == pytest.approx([-0.005, 0.123], abs=1e-12)
     assert df["decay_rate_error_signed"].tolist() == pytest.approx([0.01, -0.01], abs=1e-12)
+
+
+def test_the_report_derives_the_time_error_from_each_records_step_and_theta():
+    """decay_rate_error_time comes from the record's dt_used, Re, series times and
+    pressure_theta (1 for a record from before that field, or one left empty); a
+    record without a series or a step gets NaN, and the other rows still theirs."""
+    from harness.cases.taylor_green import decay_rate_time_error
+
+    b = -8.0 * math.pi**2 / 100.0
+    t = list(np.linspace(0.0, 2.0, 200))
+    base = {"decay_rate": b, "decay_rate_exact": b, "series_t": t, "series_ke": t,
+            "re": 100.0, "t_end": 2.0, "decay_rate_error_late": 0.0, "dt_used": 0.0021125}
+    rows = [base, {**base, "pressure_theta": 0.6}, {**base, "pressure_theta": None},
+            {**base, "series_t": None}, {**base, "dt_used": None}]
+    got = _derived(pd.DataFrame(rows), "taylor_green")["decay_rate_error_time"].tolist()
+    at_1 = decay_rate_time_error(t, 0.0021125, 100.0)
+    at_06 = decay_rate_time_error(t, 0.0021125, 100.0, 0.6)
+    assert got[:3] == pytest.approx([at_1, at_06, at_1], rel=1e-12)
+    assert at_06 < 0.3 * at_1       # theta is used, not ignored
+    assert math.isnan(got[3]) and math.isnan(got[4])

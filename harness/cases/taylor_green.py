@@ -111,8 +111,9 @@ def projection_time_share(dt, re, steps, theta=1.0):
     decays too fast).  ``harness budget`` prints it beside the projection's share.
 
     The step takes the pressure impulse at the predicted positions r* (Eqs. 8-11;
-    with ``pressure_theta`` < 1, a share 1 - theta of it from the old pressure at
-    r_n), where the midpoint of the move would make it second order.  Along a
+    with ``pressure_theta`` < 1, a share 1 - theta of it from the old pressure's
+    gradient, stored at the last step's r*, which is r_n to O(dt^2) but for the shift
+    since), where the midpoint of the move would make it second order.  Along a
     particle's path r* - r_{n+1/2} = dt u / 2 + O(dt^2), so the impulse is off by
     (2 theta - 1) (dt^2 / 2) (u . grad) grad p / rho.  For the vortex u = A m,
     p / rho = -(A^2 / 4) (cos 2kx + cos 2ky) with k = 2 pi, and (u . grad) grad p / rho
@@ -120,12 +121,13 @@ def projection_time_share(dt, re, steps, theta=1.0):
     changes ln A by -(2 theta - 1) k^2 dt^2 A^2 / 4 = -(2 theta - 1) pi^2 dt^2 A^2
     beyond the exact change.  That is the amplitude's side of the projection's
     kinetic-energy loss dt^2 |grad p|^2 / rho^2 per step (docs/verification-flows.md,
-    "The projection's energy loss": |grad p|^2 / rho^2 = 2 pi^2 A^2 |u|^2 here, so
-    ln KE loses 2 pi^2 dt^2 A^2 per step, twice ln A's loss).  The first step
+    "The projection's energy loss": over the box the mean of |grad p|^2 / rho^2 is
+    2 pi^2 A^2 times that of |u|^2, so ln KE loses 2 pi^2 dt^2 A^2 per step, twice
+    ln A's loss).  The first step
     projects fully (theta = 1: there is no old pressure).  Summed with
     A = e^{b t_n} and divided by b t, at theta = 1 this is dt Re <A^2> / 8 to first
     order, <A^2> the mean over the run: 0.80 % at 100^2 to t = 2 with the step the
-    suites take there (dt = 0.0021), 2.45 % at 50^2 (dt = 0.0065).  Checked against
+    suites take there (dt = 0.0021), 2.47 % at 50^2 (dt = 0.0065).  Checked against
     the scheme with exact (spectral) spatial operators and against the solver's own
     first steps: tests/test_isph_time_error.py."""
     if steps <= 0:
@@ -151,6 +153,8 @@ def decay_rate_time_error(t, dt, re, theta=1.0):
     e^{2 b t + 2 e(t)} at the record's series times ``t``, e(t) the ln-amplitude
     error of the round(t / dt) steps taken by then (signed; > 0: too fast)."""
     t = np.asarray(t, dtype=float)
+    if np.unique(t).size < 2:
+        return math.nan       # as decay_rate_error: no slope
     steps = np.rint(t / dt).astype(np.int64)
     ln_error = projection_time_ln_error(dt, re, int(steps.max()), theta)[steps]
     b = -8.0 * math.pi**2 / re
