@@ -390,7 +390,16 @@ COMMANDS = {"run": cmd_run, "report": cmd_report, "gate": cmd_gate, "list": cmd_
 
 
 def main(argv=None) -> int:
-    args = build_parser().parse_args(argv)
+    parser = build_parser()
+    args, extra = parser.parse_known_args(argv)
+    if extra and args.command == "budget":
+        # argparse ends a "+" positional at the first option, so FIELD=VALUE words
+        # after --every come back unparsed: they are fields too
+        fields = [e for e in extra if "=" in e and not e.startswith("-")]
+        args.fields += fields
+        extra = [e for e in extra if e not in fields]
+    if extra:
+        parser.error(f"unrecognized arguments: {' '.join(extra)}")
     try:
         return COMMANDS[args.command](args)
     except UserError as exc:

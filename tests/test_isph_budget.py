@@ -134,9 +134,10 @@ def test_the_budget_command_prints_rows_and_refuses_bad_fields_in_one_line(capsy
         assert float(r[5]) == pytest.approx(100 * projection_time_share(dt, 100.0, steps),
                                             abs=1e-3), r
         assert float(r[5]) > 1.0, r     # about 25 % at 16^2's step (dt = 0.02)
-    # at theta < 1 the column follows the weights 1, 2 theta - 1, ... (0.2 at 0.6)
-    assert cli.main(["budget", "model=VISC-03", "n=16", "t_end=0.06", "pressure_theta=0.6",
-                     "--every", "0.06"]) == 0
+    # at theta < 1 the column follows the weights 1, 2 theta - 1, ... (0.2 at 0.6);
+    # a field after --every is a field as well
+    assert cli.main(["budget", "model=VISC-03", "n=16", "t_end=0.06", "--every", "0.06",
+                     "pressure_theta=0.6"]) == 0
     last = capsys.readouterr().out.strip().splitlines()[-1].split()
     steps = round(float(last[0]) / dt)
     assert float(last[5]) == pytest.approx(
