@@ -365,7 +365,12 @@ def cmd_budget(args) -> int:
                         .replace(f"{where}: ", "harness budget: ")) from None
     if not (math.isfinite(args.every) and args.every > 0):
         raise UserError(f"--every {args.every}: must be a positive finite time")
-    header = (f"{case.label()}: shares of the vortex amplitude's decay-rate error, % "
+    try:
+        dt = case.config().time_step()      # the solver's step (Solver.dt)
+    except ValueError as exc:     # a bad configuration
+        raise UserError(f"{case.label()}: {exc}") from None
+    header = (f"{case.label()} (dt = {dt:.6g}): shares of the vortex amplitude's "
+              f"decay-rate error, % "
               f"(> 0: decays too fast)\n"
               f"{'t':>7}  {'viscous':>8}  {'projection':>10}  {'shifting':>8}  {'sum':>8}"
               f"  {'projection, the time step':>25}")
