@@ -23,7 +23,12 @@ One step, from (r_n, u_n, p_n):
 
 Neighbour lists carry a skin (``skin`` dx beyond the support) so the list
 built for shifting serves the next step's viscous term; the shift is
-clipped below half the skin, so no pair can be missed.
+clipped below half the skin, so no pair can be missed.  The list built at r*
+serves r_{n+1} as well while r_{n+1} - r* (second order in dt) and the shift
+together stay within half the skin (:meth:`Solver._r_star_list_holds`): one
+neighbour search per step instead of two.  Each step checks where it starts that
+the list it carries still holds (a constraint's reflection can move a particle
+further than the shift) and searches anew if not.
 
 A run stops with :class:`SolverDiverged` (reason and step) on NaN,
 |u| > 10 u_ref, a fluid particle leaving the domain, or a PPE that does not
@@ -127,7 +132,7 @@ class Solver:
                                                   config.ppe_cycle)
         # the state's own dict, so a checkpoint carries the phase times of every leg
         self.timers = state.timers = defaultdict(float, state.timers)
-        self._nb = None
+        self._nb = self._nb_at = None
         self._clipped = 0.0
         self._ppe_iterations, self._ppe_residual = 0, 0.0
         #: > 0: resumed from a checkpoint at this step
@@ -222,6 +227,30 @@ class Solver:
     def _per(self, nb):
         return operators._per(nb, self.state.pos)
 
+    def _list_holds(self, built, pos, room):
+        """Whether a neighbour list built at ``built`` still holds every pair within
+        the support at ``pos``: a pair is missed only if its two particles close the
+        whole skin between them, so each may move ``room`` <= half the skin (the
+        largest move, by the minimum image across a periodic wrap, strictly below)."""
+        moved = pos - built
+        for axis in np.flatnonzero(self.per > 0):
+            length = self.per[axis]
+            moved[:, axis] -= length * np.round(moved[:, axis] / length)
+        return float(np.max(np.einsum("nd,nd->n", moved, moved), initial=0.0)) < room * room
+
+    def _r_star_list_holds(self, r_star, r_new):
+        """Whether the list built at r* may serve r_{n+1} and, after the shift, the
+        next step: r_{n+1} - r* is -dt^2 (nu lap u + grad p / rho) / 2 plus the old
+        pressure's part, second order in dt, and the shift may add ``shift_clip``,
+        so the r* list serves while r_{n+1} - r* stays below half the skin less the
+        clip.  Whatever moves particles after that (a constraint's reflection, a
+        shift the clip did not bound) is checked where the next step starts
+        (:meth:`_list_holds`).  Results are the same up to the order of sums."""
+        room = 0.5 * self.cfg.skin * self.cfg.dx
+        if self.cfg.shifting:
+            room -= self.cfg.shift_clip()
+        return self._list_holds(r_star, r_new, room)
+
     def _wall_pressure(self, pos, pressure, nb, g):
         walls.wall_pressure(pos, pressure, self.state.is_wall, self.cfg.rho, g,
                             self.kc, nb.indptr, nb.indices, self._per(nb))
@@ -252,7 +281,10 @@ class Solver:
         obs = self.observer
         if obs is not None:
             obs("start", st.pos, st.velocity, fluid)
-        nb = self._nb if self._nb is not None else self._neighbours(st.pos)
+        nb = self._nb
+        if nb is None or not self._list_holds(self._nb_at, st.pos,
+                                              0.5 * cfg.skin * cfg.dx):
+            nb = self._neighbours(st.pos)
         t0 = time.perf_counter()
         u_ext = self._ghost(st.pos, st.velocity, nb)
         lap_u = operators.laplacian(cfg.model, st.pos, u_ext, self.volume, h, kernel=kernel,
@@ -361,7 +393,10 @@ class Solver:
         if obs is not None:
             obs("projected", r_new, u_new, fluid)
 
-        nb_n = self._neighbours(r_new)
+        if self._r_star_list_holds(r_star, r_new):
+            nb_n, nb_at = nb_s, r_star
+        else:
+            nb_n, nb_at = self._neighbours(r_new), r_new.copy()
         if cfg.shifting:
             t0 = time.perf_counter()
             clip = cfg.shift_clip()
@@ -397,7 +432,7 @@ class Solver:
             st.grad_p = np.where(self._fluid_col, grad_p / (cfg.rho * theta), 0.0)
             pressure = pressure / theta
         st.pos, st.velocity, st.pressure = r_new, u_new, pressure
-        self._nb = nb_n
+        self._nb, self._nb_at = nb_n, nb_at
         st.step += 1
         st.t += dt
         self._check()
@@ -427,7 +462,7 @@ class Solver:
         perm = np.arange(len(st.pos))
         perm[slots] = slots[np.lexsort(cells.T)]  # the last axis is the primary key
         st.renumber(perm)
-        self._nb = None
+        self._nb = self._nb_at = None
         self.pressure_solver.reset()
 
     def _record(self, r_star, u_star, nb_s, ratio):
