@@ -8,8 +8,8 @@ from harness.isph import Solver
 from harness.neighbours import brute_force_pairs
 
 
-def _solver(n=32, **fields):
-    # 32^2 from 0.5 dx of disorder: r_{n+1} - r* stays below the room (0.0086 dx at
+def _solver(n=40, **fields):
+    # 40^2 from 0.5 dx of disorder: r_{n+1} - r* stays below the room (0.0063 dx at
     # most in the first ten steps, the room 0.01 dx), so the list is reused
     case = TaylorGreenCase(model="VISC-03", n=n, amplitude=0.5, **fields)
     cfg = case.config()
@@ -76,8 +76,9 @@ def test_a_move_beyond_the_room_left_by_the_shift_searches_anew():
 
 def test_a_step_searches_anew_where_the_carried_list_no_longer_holds():
     """A constraint that moves a particle by 0.6 of the skin after the shift: the
-    carried list can miss its pairs, so the next step must search at its start; the
-    pairs within the support are then all listed again."""
+    list built at r* can miss that particle's pairs, so the step searches again at
+    its end, before its record and the next step use the list, and every pair
+    within the support is listed again."""
     solver = _solver()
     kick = 0.6 * solver.cfg.skin * solver.cfg.dx
 
@@ -85,14 +86,16 @@ def test_a_step_searches_anew_where_the_carried_list_no_longer_holds():
         pos[3, 0] += kick
         return 1
 
-    solver.constraint = constraint
-    solver.step()
-    solver.constraint = None
-    assert not solver._list_holds(solver._nb_at, solver.state.pos,
-                                  0.5 * solver.cfg.skin * solver.cfg.dx)
     searched = []
     search = solver._neighbours
     solver._neighbours = lambda pos, timed=True: searched.append(pos.copy()) or search(pos)
-    start = solver.state.pos.copy()
-    solver.step()
-    assert len(searched) >= 2 and np.array_equal(searched[0], start)
+    solver.step()                 # the first step searches at r_n and at r*
+    first = len(searched)
+    solver.step()                 # reused: one search, at r*
+    assert len(searched) == first + 1
+    solver.constraint = constraint
+    solver.step()                 # at r*, and again at the end after the kick
+    assert len(searched) == first + 3
+    assert np.array_equal(searched[-1], solver.state.pos)
+    needed = brute_force_pairs(solver.state.pos, solver.support, period=solver.per)
+    assert needed <= _listed(solver._nb)

@@ -26,9 +26,9 @@ built for shifting serves the next step's viscous term; the shift is
 clipped below half the skin, so no pair can be missed.  The list built at r*
 serves r_{n+1} as well while r_{n+1} - r* (second order in dt) and the shift
 together stay within half the skin (:meth:`Solver._r_star_list_holds`): one
-neighbour search per step instead of two.  Each step checks where it starts that
-the list it carries still holds (a constraint's reflection can move a particle
-further than the shift) and searches anew if not.
+neighbour search per step instead of two.  Each step checks at its end that the
+list it carries still holds (a constraint's reflection can move a particle further
+than the shift) and searches anew if not.
 
 A run stops with :class:`SolverDiverged` (reason and step) on NaN,
 |u| > 10 u_ref, a fluid particle leaving the domain, or a PPE that does not
@@ -243,9 +243,12 @@ class Solver:
         next step: r_{n+1} - r* is -dt^2 (nu lap u + grad p / rho) / 2 plus the old
         pressure's part, second order in dt, and the shift may add ``shift_clip``,
         so the r* list serves while r_{n+1} - r* stays below half the skin less the
-        clip.  Whatever moves particles after that (a constraint's reflection, a
-        shift the clip did not bound) is checked where the next step starts
-        (:meth:`_list_holds`).  Results are the same up to the order of sums."""
+        clip.  Whatever moves particles after that (a constraint's reflection) is
+        checked at the end of the step (:meth:`_list_holds`), before the record and
+        the next step use the list.  Results are the same up to the order of sums,
+        except where a list's skin pairs count: the second-order carry's band next
+        to walls (:func:`.shifting.near_walls`, by neighbour hops over the whole
+        list) can then take in other particles, on the safe side."""
         room = 0.5 * self.cfg.skin * self.cfg.dx
         if self.cfg.shifting:
             room -= self.cfg.shift_clip()
@@ -281,10 +284,7 @@ class Solver:
         obs = self.observer
         if obs is not None:
             obs("start", st.pos, st.velocity, fluid)
-        nb = self._nb
-        if nb is None or not self._list_holds(self._nb_at, st.pos,
-                                              0.5 * cfg.skin * cfg.dx):
-            nb = self._neighbours(st.pos)
+        nb = self._nb if self._nb is not None else self._neighbours(st.pos)
         t0 = time.perf_counter()
         u_ext = self._ghost(st.pos, st.velocity, nb)
         lap_u = operators.laplacian(cfg.model, st.pos, u_ext, self.volume, h, kernel=kernel,
@@ -432,6 +432,11 @@ class Solver:
             st.grad_p = np.where(self._fluid_col, grad_p / (cfg.rho * theta), 0.0)
             pressure = pressure / theta
         st.pos, st.velocity, st.pressure = r_new, u_new, pressure
+        if not self._list_holds(nb_at, r_new, 0.5 * cfg.skin * cfg.dx):
+            # moved beyond the half skin since the list was built (a constraint's
+            # reflection): search where the particles are, for the record and the
+            # next step
+            nb_n, nb_at = self._neighbours(r_new), r_new.copy()
         self._nb, self._nb_at = nb_n, nb_at
         st.step += 1
         st.t += dt
