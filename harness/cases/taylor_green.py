@@ -50,8 +50,13 @@ def lattice_density(cfg, lattice):
                                      np.zeros(len(lattice), bool))).state.density_ref
 
 
+def exact_rate(re):
+    """b = -8 pi^2 / Re, the exact decay rate of the vortex's amplitude."""
+    return -8.0 * math.pi**2 / re
+
+
 def exact_velocity(pos, t, re, u0=1.0):
-    b = -8.0 * math.pi**2 / re
+    b = exact_rate(re)
     x, y = pos[:, 0], pos[:, 1]
     e = u0 * math.exp(b * t)
     return np.stack([-e * np.cos(2 * np.pi * x) * np.sin(2 * np.pi * y),
@@ -73,7 +78,7 @@ def decay_rate_error(t, kinetic_energy, re, t_from=0.0):
     window = t >= t_from
     if np.unique(t[window]).size < 2:
         return math.nan  # a run of a step or two: no slope in that window
-    b = -8.0 * math.pi**2 / re
+    b = exact_rate(re)
     return float(np.polyfit(t[window], np.log(ke[window]), 1)[0] / 2.0 / b - 1.0)
 
 
@@ -123,8 +128,8 @@ def projection_time_share(dt, re, steps, theta=1.0):
     kinetic-energy loss dt^2 |grad p|^2 / rho^2 per step (docs/verification-flows.md,
     "The projection's energy loss": over the box the mean of |grad p|^2 / rho^2 is
     2 pi^2 A^2 times that of |u|^2, so ln KE loses 2 pi^2 dt^2 A^2 per step, twice
-    ln A's loss).  The first step
-    projects fully (theta = 1: there is no old pressure).  Summed with
+    ln A's loss).  The first step projects fully (theta = 1: there is no old
+    pressure).  Summed with
     A = e^{b t_n} and divided by b t, at theta = 1 this is dt Re <A^2> / 8 to first
     order, <A^2> the mean over the run: 0.80 % at 100^2 to t = 2 with the step the
     suites take there (dt = 0.0021), 2.47 % at 50^2 (dt = 0.0065).  Checked against
@@ -132,7 +137,7 @@ def projection_time_share(dt, re, steps, theta=1.0):
     first steps: tests/test_isph_time_error.py."""
     if steps <= 0:
         return 0.0
-    b = -8.0 * math.pi**2 / re
+    b = exact_rate(re)
     return float(projection_time_ln_error(dt, re, steps, theta)[-1] / (b * steps * dt))
 
 
@@ -140,7 +145,7 @@ def projection_time_ln_error(dt, re, steps, theta=1.0):
     """ln A's error from the projection's first-order time error after 0, 1, ...,
     ``steps`` steps (:func:`projection_time_share`): the sum over the steps so far of
     -(2 theta - 1) pi^2 dt^2 A_n^2 (theta = 1 in the first), A_n = e^{b n dt}."""
-    b = -8.0 * math.pi**2 / re
+    b = exact_rate(re)
     n = np.arange(steps)
     weight = np.where(n == 0, 1.0, 2.0 * theta - 1.0)
     per_step = -weight * math.pi**2 * dt**2 * np.exp(2.0 * b * n * dt)
@@ -157,7 +162,7 @@ def decay_rate_time_error(t, dt, re, theta=1.0):
         return math.nan       # as decay_rate_error: no slope
     steps = np.rint(t / dt).astype(np.int64)
     ln_error = projection_time_ln_error(dt, re, int(steps.max()), theta)[steps]
-    b = -8.0 * math.pi**2 / re
+    b = exact_rate(re)
     return decay_rate_error(t, np.exp(2.0 * b * t + 2.0 * ln_error), re)
 
 
@@ -181,7 +186,7 @@ def amplitude_budget(case, every):
                          f"(dt = {solver.dt:.3g}): nothing to run")
     budget = ModeBudget(lambda pos: exact_velocity(pos, 0.0, case.re), solver.volume)
     solver.observer = budget
-    rate = -8.0 * math.pi**2 / case.re
+    rate = exact_rate(case.re)
     per = max(1, int(round(every / solver.dt)))
     while solver.state.step < last:
         target = min(last, (solver.state.step // per + 1) * per)
@@ -259,7 +264,7 @@ class TaylorGreenCase(ISPHCase):
         st = solver.state
         t = np.array(st.series["t"])
         ke = np.array(st.series["kinetic_energy"])
-        b = -8.0 * math.pi**2 / self.re
+        b = exact_rate(self.re)
         error = decay_rate_error(t, ke, self.re)
         exact = exact_velocity(st.pos, st.t, self.re)
         l1 = float(np.abs(st.velocity - exact).sum() / np.abs(exact).sum())
