@@ -673,10 +673,15 @@ def cavity_ppe():
     return captured["a"], captured["rhs"]
 
 
-def test_both_amg_preconditioners_solve_the_wall_bounded_ppe_to_its_tolerance(cavity_ppe):
-    """Ruge-Stueben (default) and smoothed aggregation reach rtol on a cavity PPE above
-    AMG_MIN unknowns, agree to that tolerance, and Ruge-Stueben needs fewer iterations
-    (the reason it is the default; measured 5-8 against 11-13 at 10k-40k)."""
+def test_every_amg_preconditioner_solves_the_wall_bounded_ppe_to_its_tolerance(cavity_ppe):
+    """Ruge-Stueben with direct interpolation (default), with classical interpolation,
+    and smoothed aggregation reach rtol on a cavity PPE above AMG_MIN unknowns and agree
+    to that tolerance.  Ruge-Stueben needs fewer iterations than smoothed aggregation
+    (the reason it is the default; measured 5-8 against 11-13 at 10k-40k), and direct
+    interpolation at most one more than classical: it is the default because its set-up
+    costs half as much (benchmark test_ppe_amg_setup), which pays only while its
+    iterations stay within one of classical's (one iteration, a V-cycle and CG's own
+    work, is about 4 ms at 40k; a tenth of the set-up saved is 3.5 ms per step)."""
     a, rhs = cavity_ppe
     out = {}
     for method in ppe.AMG_METHODS:
@@ -684,9 +689,13 @@ def test_both_amg_preconditioners_solve_the_wall_bounded_ppe_to_its_tolerance(ca
         x, ok = solver.solve(a, rhs, np.zeros_like(rhs), 0)
         assert ok and solver.last_residual <= 1e-8
         out[method] = (x, solver.last_iterations)
+    assert ppe.PressureSolver().amg == SolverConfig(model="VISC-01", dx=0.1, nu=1.0).ppe_amg \
+        == "ruge_stuben_direct"
     (x_rs, it_rs), (x_sa, it_sa) = out["ruge_stuben"], out["smoothed_aggregation"]
+    x_dir, it_dir = out["ruge_stuben_direct"]
     assert np.abs(x_rs - x_sa).max() <= 1e-6 * np.abs(x_sa).max()
-    assert it_rs < it_sa
+    assert np.abs(x_dir - x_rs).max() <= 1e-6 * np.abs(x_rs).max()
+    assert it_rs < it_sa and it_dir <= it_rs + 1
     with pytest.raises(ValueError, match="unknown AMG method 'gmg'"):
         ppe.PressureSolver(amg="gmg")
     with pytest.raises(ValueError, match="ppe_amg must be one of"):
@@ -708,8 +717,9 @@ def test_the_forward_backward_v_cycle_is_pyamgs_own_cycle_and_symmetric(cavity_p
     ours, theirs = VCycle(ml) @ rhs, ml.aspreconditioner(cycle="V") @ rhs
     assert np.abs(ours - theirs).max() <= 1e-14 * np.abs(theirs).max()
     u, v = np.random.default_rng(5).standard_normal((2, len(rhs)))
-    m = VCycle(pyamg.ruge_stuben_solver(a))
-    assert abs(u @ (m @ v) - v @ (m @ u)) <= 1e-12 * abs(u @ (m @ v))
+    for method in ("ruge_stuben", "ruge_stuben_direct"):   # both with R = P^T
+        m = VCycle(ppe._amg_hierarchy(a, method))
+        assert abs(u @ (m @ v) - v @ (m @ u)) <= 1e-12 * abs(u @ (m @ v))
     out = {}
     for cycle in ppe.PPE_CYCLES:
         solver = ppe.PressureSolver(rtol=1e-8, cycle=cycle)

@@ -14,7 +14,17 @@ distance at t = 0.3, cubic 0.188 dx, Wendland C2 0.300 dx.  The bound 0.25 dx li
 between the two.  The cubic spline at h = 1.3 dx (the harness default) reaches
 0.14 dx by t = 1 without diverging, so the distance alone is not the test: the
 divergence of the one kernel and the run of the other from the same start are.
+
+The divergence is one step's jump (max |u| 0.77 at step 34, 11.3 at step 35), and
+whether that step passes is decided within the PPE's tolerance.  Measured: at the
+default rtol 1e-8 the Ruge-Stueben hierarchy with classical interpolation diverges at
+step 35, the one with direct interpolation (the default since 2026-12-22) passes it
+with max |u| 1.3, and its pairs go on closing (0.02 dx at t = 2); at rtol 1e-10 both
+diverge at step 35.  So the divergence is tested with the PPE solved to 1e-10, and
+the pairing at the default tolerance.
 """
+import dataclasses
+
 import numpy as np
 from harness.cases.taylor_green import TaylorGreenCase
 from harness.isph import Solver
@@ -29,11 +39,13 @@ def _smallest_pair_distance(pos, dx):
     return float(np.sqrt(r2.min())) / dx
 
 
-def _run(kernel, t_end):
+def _run(kernel, t_end, ppe_rtol=None):
     """Step to t_end or to a divergence; the smallest pair distance at t = 0.3."""
     case = TaylorGreenCase(model="VISC-01", n=50, kernel=kernel, h_factor=2.0,
                            alpha_scaling="advective", shift_carry=2)
     cfg = case.config()
+    if ppe_rtol is not None:
+        cfg = dataclasses.replace(cfg, ppe_rtol=ppe_rtol)
     solver = Solver(cfg, case.initial_flow(cfg))
     at_03, diverged = None, None
     while solver.state.t < t_end - 1e-12:
@@ -48,8 +60,9 @@ def _run(kernel, t_end):
 
 
 def test_cubic_spline_pairs_and_diverges_at_h_2_dx():
-    _, at_03, diverged = _run("cubic", 0.5)
+    _, at_03, _ = _run("cubic", 0.3)
     assert at_03 < 0.25, at_03
+    _, _, diverged = _run("cubic", 0.5, ppe_rtol=1e-10)
     assert diverged is not None and diverged.t < 0.5
 
 

@@ -200,6 +200,8 @@ def solver_metrics(solver, wall) -> dict:
         # the PPE preconditioner's smoothing (the same solution to the CG tolerance);
         # a resumed case records its last leg's (before 2026-12-15: pyamg_symmetric)
         "ppe_cycle": solver.cfg.ppe_cycle,
+        # the PPE preconditioner's hierarchy (absent before 2026-12-22: ruge_stuben)
+        "ppe_amg": solver.cfg.ppe_amg,
         # steps between renumberings of the fluid particles (0: never; before
         # 2026-12-15 never)
         "reorder_every": int(solver.cfg.reorder_every),

@@ -34,8 +34,9 @@ class SolverConfig:
     order ``shift_carry`` (1: Lind et al.; 2: with the Hessian, see
     :mod:`.shifting`).  ``pressure_gradient``: "corrected" (Eqs.
     18-19 on P_j - P_i, insensitive to the pressure level) or "symmetric"
-    (Eq. 3).  ``ppe_amg``: the PPE's AMG preconditioner (pyamg Ruge-Stueben or
-    smoothed aggregation, :data:`.ppe.AMG_METHODS`); ``amg_every``: steps between
+    (Eq. 3).  ``ppe_amg``: the PPE's AMG preconditioner (pyamg Ruge-Stueben with
+    direct or classical interpolation, or smoothed aggregation,
+    :data:`.ppe.AMG_METHODS`); ``amg_every``: steps between
     its rebuilds; ``ppe_cycle``: how its V-cycle smooths (:data:`.ppe.PPE_CYCLES`;
     the solution is the same to the CG tolerance, the cost is not).
     ``wall_ghost``: the no-slip ghost velocity of wall particles, "adami" (2 u_w
@@ -120,7 +121,7 @@ class SolverConfig:
     shift_carry: int = 1
     pressure_gradient: str = "corrected"
     ppe_rtol: float = 1e-8
-    ppe_amg: str = "ruge_stuben"
+    ppe_amg: str = "ruge_stuben_direct"
     ppe_cycle: str = "forward_backward"
     ppe_maxiter: int = 2000
     amg_every: int = 10

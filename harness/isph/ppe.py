@@ -214,7 +214,14 @@ AMG_MIN = 2000
 #: 6 CG iterations, solve 104 ms, set-up 159 ms; smoothed aggregation 12
 #: iterations, 201 ms, 228 ms.  The Eq. 14 matrix is an M-matrix-like
 #: Laplacian with a strong diagonal, the case classical AMG was made for.
-AMG_METHODS = ("ruge_stuben", "smoothed_aggregation")
+#: "ruge_stuben_direct" (the default since 2026-12-22) is the same Ruge-Stueben
+#: coarsening with direct instead of classical interpolation (Ruge & Stueben 1987;
+#: pyamg's ``interpolation="direct"``): on 30 systems captured from the 40k lattice
+#: cavity and 30 from the developed n = 200 cylinder flow (docs/speed.md), set-up
+#: 43 against 78 ms and 36 against 73 ms, CG iterations 5.70 against 5.80 and 7.73
+#: against 7.53, the same levels and operator complexity.  "ruge_stuben" (classical
+#: interpolation) is the hierarchy of every record before 2026-12-22.
+AMG_METHODS = ("ruge_stuben_direct", "ruge_stuben", "smoothed_aggregation")
 
 #: how a hierarchy is applied as the CG preconditioner: "forward_backward", one
 #: forward Gauss-Seidel sweep before the coarse-grid correction and one backward
@@ -230,6 +237,8 @@ PPE_CYCLES = ("forward_backward", "pyamg_symmetric")
 def _amg_hierarchy(a, method):
     import pyamg
 
+    if method == "ruge_stuben_direct":
+        return pyamg.ruge_stuben_solver(a, interpolation="direct")
     if method == "ruge_stuben":
         return pyamg.ruge_stuben_solver(a)
     return pyamg.smoothed_aggregation_solver(a, symmetry="symmetric")
@@ -281,7 +290,7 @@ class PressureSolver:
     :data:`PPE_CYCLES`), or by the diagonal (Jacobi, compiled:
     :mod:`.jacobi_cg`) below AMG_MIN unknowns."""
 
-    def __init__(self, rtol=1e-8, maxiter=2000, rebuild_every=10, amg="ruge_stuben",
+    def __init__(self, rtol=1e-8, maxiter=2000, rebuild_every=10, amg="ruge_stuben_direct",
                  cycle="forward_backward"):
         if amg not in AMG_METHODS:
             raise ValueError(f"unknown AMG method {amg!r}; known: {', '.join(AMG_METHODS)}")

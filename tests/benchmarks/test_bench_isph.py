@@ -23,7 +23,7 @@ import pytest
 from harness.cases.cavity import cavity_layout
 from harness.cases.isph_common import initial_state
 from harness.isph import Solver, SolverConfig
-from harness.isph.ppe import PPE_CYCLES
+from harness.isph.ppe import AMG_METHODS, PPE_CYCLES, PressureSolver, _amg_hierarchy
 
 pytestmark = pytest.mark.bench
 
@@ -93,3 +93,37 @@ def test_isph_step_developed(benchmark, n, cycle):
           f"{benchmark.stats.stats.median * 1e3:.1f} ms/step, {iters:.1f} CG iterations per "
           "step; " + ", ".join(f"{k} {v * 1e3:.1f} ms" for k, v in sorted(
               per_phase.items(), key=lambda kv: -kv[1])))
+
+
+_LATTICE_PPE = {}
+
+
+def _lattice_ppe():
+    """The PPE system of the 13th step of the 40k lattice cavity (test_isph_step's)."""
+    if not _LATTICE_PPE:
+        from conftest import last_ppe_system
+
+        n = 200
+        pos, vel, wall = cavity_layout(n)
+        cfg = SolverConfig(model="VISC-01", dx=1.0 / n, nu=1e-3, u_ref=1.0, dt=1e-3)
+        _LATTICE_PPE.update(last_ppe_system(Solver(cfg, initial_state(pos, vel, wall),
+                                                   series_every=10**9), 13))
+    return _LATTICE_PPE
+
+
+@pytest.mark.parametrize("amg", AMG_METHODS)
+def test_ppe_amg_setup(benchmark, amg):
+    """One AMG set-up on the 40k lattice cavity's PPE matrix, per hierarchy, and the
+    CG iterations that hierarchy then needs for its system (extra_info).  The solver
+    builds a hierarchy every amg_every = 10 steps, so a tenth of the set-up is its
+    share of a step: read the methods' set-up ratio together with their iterations
+    (each about 4 ms at this size: a V-cycle and CG's own work)."""
+    system = _lattice_ppe()
+    a = system["a"]
+    benchmark.pedantic(lambda: _amg_hierarchy(a, amg), rounds=10, iterations=1)
+    solver = PressureSolver(amg=amg)
+    x, ok = solver.solve(a, system["rhs"], system["x0"], 0)
+    assert ok
+    benchmark.extra_info.update(unknowns=int(a.shape[0]), cg_iterations=solver.last_iterations)
+    print(f"\n{amg}: set-up {benchmark.stats.stats.median * 1e3:.1f} ms, "
+          f"{solver.last_iterations} CG iterations")
