@@ -59,7 +59,7 @@ def _count(is_wall, known, rows, indptr, indices, counts, wall_counts):
 @njit(parallel=True, cache=True)
 def _fill(pos, vol, is_wall, known, unknown, rows, kc, eta2, indptr, indices, per,
           rowptr, data, cols, wall_rowptr, wall_data, wall_cols):
-    d = pos.shape[1]
+    three = pos.shape[1] == 3
     for t in prange(rows.size):
         i = rows[t]
         k = rowptr[t] + 1
@@ -69,10 +69,13 @@ def _fill(pos, vol, is_wall, known, unknown, rows, kc, eta2, indptr, indices, pe
             j = indices[p]
             if is_wall[i] and is_wall[j]:
                 continue
-            r2 = 0.0
-            for a in range(d):
-                x = _sep(pos, i, j, a, per)
-                r2 += x * x
+            # per axis, written out (as in the operators' loops): the same sum
+            x0 = _sep(pos, i, j, 0, per)
+            x1 = _sep(pos, i, j, 1, per)
+            r2 = x0 * x0 + x1 * x1
+            if three:
+                x2 = _sep(pos, i, j, 2, per)
+                r2 += x2 * x2
             c = 2.0 * pair_weight(kc, r2, vol[j], eta2)
             diag -= c
             if known[j]:
@@ -156,10 +159,14 @@ def assemble(pos, vol, is_wall, kc, eta2, nb, per, solved=None):
     np.cumsum(counts, out=rowptr[1:])
     wall_rowptr = np.zeros(rows.size + 1, dtype=np.int64)
     np.cumsum(wall_counts, out=wall_rowptr[1:])
+    # scipy keeps 32-bit indices where they fit, and would copy 64-bit ones into them
+    largest = max(int(rowptr[-1]), int(wall_rowptr[-1]), len(pos))
+    index = np.int32 if largest < np.iinfo(np.int32).max else np.int64
+    rowptr, wall_rowptr = rowptr.astype(index), wall_rowptr.astype(index)
     data = np.empty(rowptr[-1])
-    cols = np.empty(rowptr[-1], dtype=np.int64)
+    cols = np.empty(rowptr[-1], dtype=index)
     wall_data = np.empty(wall_rowptr[-1])
-    wall_cols = np.empty(wall_rowptr[-1], dtype=np.int64)
+    wall_cols = np.empty(wall_rowptr[-1], dtype=index)
     _fill(pos, vol, is_wall, known, unknown, rows, kc, eta2, nb.indptr, nb.indices, per,
           rowptr, data, cols, wall_rowptr, wall_data, wall_cols)
     if solved is not None:
