@@ -131,9 +131,9 @@ def test_shifting_leaves_a_lattice_alone_and_regularises_disorder():
     pos, dx, h, nb = periodic_box(30)
     vel = np.ones_like(pos)
     fluid = np.ones(len(pos), dtype=bool)
-    dr = shifting.shift_vectors(pos, vel, fluid, dx * dx, h, 1e-2, 2.0, 0.1 * dx,
-                                kernel="cubic", neighbours=nb)
-    assert np.abs(dr).max() < 1e-12 * dx
+    dr, at_clip = shifting.shift_vectors(pos, vel, fluid, dx * dx, h, 1e-2, 2.0, 0.1 * dx,
+                                         kernel="cubic", neighbours=nb)
+    assert np.abs(dr).max() < 1e-12 * dx and at_clip == 0
     pos, dx, h, nb = periodic_box(30, amplitude=0.6, seed=4)
     from scipy.spatial import cKDTree
 
@@ -142,11 +142,19 @@ def test_shifting_leaves_a_lattice_alone_and_regularises_disorder():
         return d[:, 1].std() / dx
 
     before = spread(pos)
+    clipped = []
     for _ in range(10):
         nb = find_neighbours(pos, support_radius("cubic", h), period=(1.0, 1.0))
-        pos = (pos + shifting.shift_vectors(pos, vel, fluid, dx * dx, h, 1e-2, 20.0,
-                                            0.1 * dx, kernel="cubic", neighbours=nb)) % 1.0
+        dr, at_clip = shifting.shift_vectors(pos, vel, fluid, dx * dx, h, 1e-2, 20.0,
+                                             0.1 * dx, kernel="cubic", neighbours=nb)
+        length = np.linalg.norm(dr, axis=1)
+        assert length.max() <= 0.1 * dx * (1 + 1e-12)
+        assert at_clip == np.count_nonzero(length >= 0.1 * dx * (1 - 1e-9))
+        clipped.append(at_clip)
+        pos = (pos + dr) % 1.0
     assert spread(pos) < 0.7 * before
+    # A = 20 puts most shifts at the clip; the count is checked where it is partial
+    assert any(0 < c < len(pos) for c in clipped), clipped
 
 
 def test_fickian_shift_per_unit_time_grows_with_n_in_units_of_dx():
@@ -168,8 +176,8 @@ def test_fickian_shift_per_unit_time_grows_with_n_in_units_of_dx():
         vel[:, 0] = 1.0
         fluid = np.ones(len(pos), dtype=bool)
         dt = 1e-4
-        dr = shifting.shift_vectors(pos, vel, fluid, np.full(len(pos), dx * dx), h, dt,
-                                    2.0, np.inf, kernel="cubic", neighbours=nb)
+        dr, _ = shifting.shift_vectors(pos, vel, fluid, np.full(len(pos), dx * dx), h, dt,
+                                       2.0, np.inf, kernel="cubic", neighbours=nb)
         per_time = np.linalg.norm(dr, axis=1) / dt
         assert per_time.min() > 0.0                  # sliding rows are not a fixed point
         moved[n] = (per_time.max(), per_time.max() / dx)

@@ -24,26 +24,58 @@ difference.  Next to walls the second-order term is left out
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
+from numba import njit, prange
 
 from .. import operators
 
 
 def shift_vectors(pos, velocity, fluid, volume, h, dt, a_coeff, max_shift, *, kernel,
                   neighbours):
-    """delta r for the fluid particles (zero for walls), clipped to max_shift."""
+    """(delta r, at_clip): the shifts of the fluid particles (zero for walls), clipped
+    to max_shift, and how many of them are at the clip."""
     n = len(pos)
     grad_c = operators.gradient(pos, np.ones(n), volume, h, corrected=False, kernel=kernel,
                                 neighbours=neighbours, targets=fluid)
-    speed = np.linalg.norm(velocity, axis=1)
-    dr = np.zeros_like(pos)
-    # where=, not dr[fluid] = ...: see Solver._add_fluid (grad_c is NaN off the fluid)
-    np.multiply(-(a_coeff * h * dt) * speed[:, None], grad_c, out=dr, where=fluid[:, None])
-    length = np.linalg.norm(dr, axis=1)
-    too_far = length > max_shift
-    if too_far.any():
-        dr[too_far] *= (max_shift / length[too_far])[:, None]
-    return dr
+    dr = np.empty_like(pos)
+    at_clip = _fickian_shift(grad_c, np.ascontiguousarray(velocity, dtype=float),
+                             np.ascontiguousarray(fluid, dtype=np.bool_),
+                             float(a_coeff * h * dt), float(max_shift), dr)
+    return dr, int(at_clip)
+
+
+@njit(parallel=True, cache=True)
+def _fickian_shift(grad_c, velocity, fluid, coeff, max_shift, dr):
+    """dr_i = -coeff |u_i| grad C_i (coeff = A h dt) on the fluid, scaled back to
+    max_shift where longer, 0 elsewhere; returns the count at the clip (length at
+    least max_shift (1 - 1e-9), so that a Fickian shift a rounding below the clip
+    counts too).  Per particle in one pass: the same operations, in the same order,
+    as the numpy expressions before 2026-12-22 (2.4 -> ~0.2 ms at 40k)."""
+    n, d = dr.shape
+    count = 0
+    for i in prange(n):
+        if not fluid[i]:
+            for a in range(d):
+                dr[i, a] = 0.0
+            continue
+        speed = 0.0
+        for a in range(d):
+            speed += velocity[i, a] * velocity[i, a]
+        scale = -coeff * math.sqrt(speed)
+        length = 0.0
+        for a in range(d):
+            dr[i, a] = scale * grad_c[i, a]
+            length += dr[i, a] * dr[i, a]
+        length = math.sqrt(length)
+        if length > max_shift:
+            f = max_shift / length
+            for a in range(d):
+                dr[i, a] *= f
+        if length >= max_shift * (1.0 - 1e-9):
+            count += 1
+    return count
 
 
 #: orders of the velocity carry :func:`carry_velocity` implements

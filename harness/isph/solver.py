@@ -145,6 +145,7 @@ class Solver:
         for key in SERIES:
             state.series.setdefault(key, [])
         self.fluid = state.fluid
+        self._n_fluid = int(np.count_nonzero(self.fluid))
         if config.pressure_theta == 1.0:
             state.grad_p = None     # a theta < 1 checkpoint resumed at theta = 1
         #: wall_pressure = "ppe": the walls solved with the PPE, a set fixed at the
@@ -400,12 +401,12 @@ class Solver:
         if cfg.shifting:
             t0 = time.perf_counter()
             clip = cfg.shift_clip()
-            dr = shifting.shift_vectors(r_new, u_new, fluid, self.volume, h, dt, cfg.shift_a,
-                                        clip, kernel=kernel, neighbours=nb_n)
+            dr, at_clip = shifting.shift_vectors(r_new, u_new, fluid, self.volume, h, dt,
+                                                 cfg.shift_a, clip, kernel=kernel,
+                                                 neighbours=nb_n)
             # a shift at the clip is not the Fickian one: a large fraction means the
             # clip, not A, sets how far particles move (see SolverConfig.shift_clip)
-            self._clipped = float(np.count_nonzero(
-                (np.linalg.norm(dr, axis=1) >= clip * (1 - 1e-9)) & fluid)) / max(fluid.sum(), 1)
+            self._clipped = at_clip / max(self._n_fluid, 1)
             u_ext_n = self._ghost(r_new, u_new, nb_n)
             u_new = shifting.carry_velocity(r_new, u_ext_n, dr, fluid, self.volume, h,
                                             kernel=kernel, neighbours=nb_n,
