@@ -103,6 +103,19 @@ def _sep(pos, i, j, a, per):
 
 
 @njit(cache=True, inline="always")
+def _r2(pos, i, j, per, three):
+    """|r_j - r_i|^2 (minimum image), summed per axis written out: in a loop over
+    range(d), d known only at run time, the pair loops ran slower (40k, 2D)."""
+    x0 = _sep(pos, i, j, 0, per)
+    x1 = _sep(pos, i, j, 1, per)
+    r2 = x0 * x0 + x1 * x1
+    if three:
+        x2 = _sep(pos, i, j, 2, per)
+        r2 += x2 * x2
+    return r2
+
+
+@njit(cache=True, inline="always")
 def pair_weight(kc, r2, vol_j, eta2):
     """w_ij = V_j F(r) r^2 / (r^2 + eta^2) = V_j (r_ij . grad_i W_ij)/(r^2 + eta^2).
 
@@ -718,12 +731,7 @@ def _interpolate(pos, vals, vol, h, kid, eta2, indptr, indices, rows, per, out):
             out[i, c] = w0 * vals[i, c]
         for p in range(indptr[i], indptr[i + 1]):
             j = indices[p]
-            x0 = _sep(pos, i, j, 0, per)
-            x1 = _sep(pos, i, j, 1, per)
-            r2 = x0 * x0 + x1 * x1
-            if three:
-                x2 = _sep(pos, i, j, 2, per)
-                r2 += x2 * x2
+            r2 = _r2(pos, i, j, per, three)
             w = vol[j] * eval_c(kc, math.sqrt(r2))[0]
             acc += w * vals[j, 0]
             for c in range(1, k):

@@ -33,7 +33,7 @@ import scipy.sparse as sp
 from numba import njit, prange
 from scipy.sparse.linalg import LinearOperator, cg
 
-from ..operators import _sep, pair_weight
+from ..operators import _r2, pair_weight
 from .jacobi_cg import jacobi_cg
 from .walls import wall_fluid_pair
 
@@ -69,14 +69,7 @@ def _fill(pos, vol, is_wall, known, unknown, rows, kc, eta2, indptr, indices, pe
             j = indices[p]
             if is_wall[i] and is_wall[j]:
                 continue
-            # per axis, written out (as in the operators' loops): the same sum
-            x0 = _sep(pos, i, j, 0, per)
-            x1 = _sep(pos, i, j, 1, per)
-            r2 = x0 * x0 + x1 * x1
-            if three:
-                x2 = _sep(pos, i, j, 2, per)
-                r2 += x2 * x2
-            c = 2.0 * pair_weight(kc, r2, vol[j], eta2)
+            c = 2.0 * pair_weight(kc, _r2(pos, i, j, per, three), vol[j], eta2)
             diag -= c
             if known[j]:
                 wall_data[kw] = c
