@@ -580,6 +580,17 @@ def _gradient_corrected(pos, vals, vol, h, kid, eta2, indptr, indices, rows, per
                     out[i, c, a] = g
 
 
+@njit(cache=True, fastmath=True, inline="always")
+def _plain_gradient_pair(pos, vol, kc, i, j, per, three):
+    """(V_j F(r), r_i - r_j per axis): V_j grad_i W_ij = V_j F(r) r_ij of Eq. 2."""
+    # r_i - r_j per axis, written out: in a loop over range(d), d known only at run
+    # time, this kernel ran at half speed (40k particles, 2D)
+    x0 = -_sep(pos, i, j, 0, per)
+    x1 = -_sep(pos, i, j, 1, per)
+    x2 = -_sep(pos, i, j, 2, per) if three else 0.0
+    return vol[j] * f_c(kc, math.sqrt(x0 * x0 + x1 * x1 + x2 * x2)), x0, x1, x2
+
+
 @njit(parallel=True, cache=True, fastmath=True)
 def _gradient_plain(pos, vals, vol, h, kid, eta2, indptr, indices, rows, per, out):
     d = pos.shape[1]
@@ -588,33 +599,33 @@ def _gradient_plain(pos, vals, vol, h, kid, eta2, indptr, indices, rows, per, ou
     k = vals.shape[1]
     for t in prange(rows.size):
         i = rows[t]
-        # component 0 (the shifting's concentration gradient, every step) summed in
-        # scalars, as in _interpolate; further ones in out
+        # component 0 (the shifting's concentration gradient, every step) in a loop of
+        # its own, summed in scalars, as in _interpolate; further ones in out, in a
+        # second loop
         g0 = 0.0
         g1 = 0.0
         g2 = 0.0
         for p in range(indptr[i], indptr[i + 1]):
             j = indices[p]
-            # r_i - r_j per axis, written out: in a loop over range(d), d known only
-            # at run time, this kernel ran at half speed (40k particles, 2D)
-            x0 = -_sep(pos, i, j, 0, per)
-            x1 = -_sep(pos, i, j, 1, per)
-            x2 = -_sep(pos, i, j, 2, per) if three else 0.0
-            f = vol[j] * f_c(kc, math.sqrt(x0 * x0 + x1 * x1 + x2 * x2))
+            f, x0, x1, x2 = _plain_gradient_pair(pos, vol, kc, i, j, per, three)
             fv = vals[j, 0] * f
             g0 += fv * x0
             g1 += fv * x1
             g2 += fv * x2
-            for c in range(1, k):
-                fv = vals[j, c] * f
-                out[i, c, 0] += fv * x0
-                out[i, c, 1] += fv * x1
-                if three:
-                    out[i, c, 2] += fv * x2
         out[i, 0, 0] = g0
         out[i, 0, 1] = g1
         if three:
             out[i, 0, 2] = g2
+        if k > 1:
+            for p in range(indptr[i], indptr[i + 1]):
+                j = indices[p]
+                f, x0, x1, x2 = _plain_gradient_pair(pos, vol, kc, i, j, per, three)
+                for c in range(1, k):
+                    fv = vals[j, c] * f
+                    out[i, c, 0] += fv * x0
+                    out[i, c, 1] += fv * x1
+                    if three:
+                        out[i, c, 2] += fv * x2
 
 
 def gradient(pos, values, volume, h, *, corrected=True, kernel="cubic", eta=None,
@@ -714,6 +725,12 @@ def pressure_gradient(pos, pressure, volume, h, *, kernel="cubic", neighbours=No
     return _finish(out, rows, False)
 
 
+@njit(cache=True, fastmath=True, inline="always")
+def _interpolation_weight(pos, vol, kc, i, j, per, three):
+    """V_j W_ij of Eq. 1."""
+    return vol[j] * eval_c(kc, math.sqrt(_r2(pos, i, j, per, three)))[0]
+
+
 @njit(parallel=True, cache=True, fastmath=True)
 def _interpolate(pos, vals, vol, h, kid, eta2, indptr, indices, rows, per, out):
     d = pos.shape[1]
@@ -723,20 +740,22 @@ def _interpolate(pos, vals, vol, h, kid, eta2, indptr, indices, rows, per, out):
     for t in prange(rows.size):
         i = rows[t]
         w0 = vol[i] * eval_c(kc, 0.0)[0]
-        # component 0 (the solver's density, every step) summed in a scalar, which the
-        # compiler keeps in a register (10.5 -> 9.0 ms at 40k particles, 2D); further
-        # ones in out
+        # component 0 (the solver's density, every step) in a loop of its own, summed
+        # in a scalar: with the other components' loop inside it, this loop took
+        # twice as long even when there were none (40k particles, 2D: 4.8 -> 2.4 ms)
         acc = w0 * vals[i, 0]
-        for c in range(1, k):
-            out[i, c] = w0 * vals[i, c]
         for p in range(indptr[i], indptr[i + 1]):
             j = indices[p]
-            r2 = _r2(pos, i, j, per, three)
-            w = vol[j] * eval_c(kc, math.sqrt(r2))[0]
-            acc += w * vals[j, 0]
-            for c in range(1, k):
-                out[i, c] += w * vals[j, c]
+            acc += _interpolation_weight(pos, vol, kc, i, j, per, three) * vals[j, 0]
         out[i, 0] = acc
+        if k > 1:
+            for c in range(1, k):
+                out[i, c] = w0 * vals[i, c]
+            for p in range(indptr[i], indptr[i + 1]):
+                j = indices[p]
+                w = _interpolation_weight(pos, vol, kc, i, j, per, three)
+                for c in range(1, k):
+                    out[i, c] += w * vals[j, c]
 
 
 def interpolate(pos, values, volume, h, *, kernel="cubic", neighbours=None,
