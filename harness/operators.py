@@ -647,6 +647,20 @@ def gradient(pos, values, volume, h, *, corrected=True, kernel="cubic", eta=None
     return out[:, 0, :] if scalar else out
 
 
+@njit(cache=True, fastmath=True, inline="always")
+def _divergence_pair(pos, vals, i, j, per, three):
+    """(|r_ij|, u_ij . r_ij) for Eq. 4's pair term V_j F(r) u_ij . r_ij."""
+    x0 = -_sep(pos, i, j, 0, per)
+    x1 = -_sep(pos, i, j, 1, per)
+    r2 = x0 * x0 + x1 * x1
+    udotr = (vals[i, 0] - vals[j, 0]) * x0 + (vals[i, 1] - vals[j, 1]) * x1
+    if three:
+        x2 = -_sep(pos, i, j, 2, per)
+        r2 += x2 * x2
+        udotr += (vals[i, 2] - vals[j, 2]) * x2
+    return math.sqrt(r2), udotr
+
+
 @njit(parallel=True, cache=True, fastmath=True)
 def _divergence(pos, vals, vol, h, kid, eta2, indptr, indices, rows, per, out):
     d = pos.shape[1]
@@ -657,16 +671,46 @@ def _divergence(pos, vals, vol, h, kid, eta2, indptr, indices, rows, per, out):
         acc = 0.0
         for p in range(indptr[i], indptr[i + 1]):
             j = indices[p]
-            x0 = -_sep(pos, i, j, 0, per)
-            x1 = -_sep(pos, i, j, 1, per)
-            r2 = x0 * x0 + x1 * x1
-            udotr = (vals[i, 0] - vals[j, 0]) * x0 + (vals[i, 1] - vals[j, 1]) * x1
-            if three:
-                x2 = -_sep(pos, i, j, 2, per)
-                r2 += x2 * x2
-                udotr += (vals[i, 2] - vals[j, 2]) * x2
-            acc += vol[j] * f_c(kc, math.sqrt(r2)) * udotr
+            r, udotr = _divergence_pair(pos, vals, i, j, per, three)
+            acc += vol[j] * f_c(kc, r) * udotr
         out[i, 0] = -acc
+
+
+@njit(parallel=True, cache=True, fastmath=True)
+def _divergence_density(pos, vals, vol, h, kid, eta2, indptr, indices, rows, per, out):
+    """Eq. 4's divergence into out[:, 0] and Eq. 1's sum of f = 1 into out[:, 1],
+    from one pass over the pairs: the pair terms of _divergence and _interpolate."""
+    d = pos.shape[1]
+    three = d == 3
+    kc = kernel_constants(kid, h, d)
+    for t in prange(rows.size):
+        i = rows[t]
+        acc = 0.0
+        dens = _kernel_weight(kc, vol[i], 0.0)
+        for p in range(indptr[i], indptr[i + 1]):
+            j = indices[p]
+            r, udotr = _divergence_pair(pos, vals, i, j, per, three)
+            acc += vol[j] * f_c(kc, r) * udotr
+            dens += _kernel_weight(kc, vol[j], r)
+        out[i, 0] = -acc
+        out[i, 1] = dens
+
+
+def divergence_and_density(pos, velocity, volume, h, *, kernel="cubic", neighbours=None,
+                           targets=None):
+    """(div u, sum_j V_j W_ij): :func:`divergence` (Eq. 4, plain) and
+    :func:`interpolate` of f = 1 (Eq. 1, the summation density over rho), both at
+    ``targets`` (NaN elsewhere), from one pass over the pairs: the solver's PPE
+    source at r* needs both (40k particles, 2D: 3.2 ms against 2.65 + 3.1 ms)."""
+    pos, vals, _, vol, h, kid, eta, nb, rows = _prepare(
+        pos, velocity, volume, h, kernel, 0.0, neighbours, targets)
+    if vals.shape[1] != pos.shape[1]:
+        raise ValueError("velocity must have one component per dimension")
+    out = np.zeros((pos.shape[0], 2))
+    _divergence_density(pos, vals, vol, h, kid, 0.0, nb.indptr, nb.indices, rows,
+                        _per(nb, pos), out)
+    out = _finish(out, rows, False)
+    return out[:, 0].copy(), out[:, 1].copy()
 
 
 def divergence(pos, velocity, volume, h, *, kernel="cubic", neighbours=None,
@@ -726,9 +770,15 @@ def pressure_gradient(pos, pressure, volume, h, *, kernel="cubic", neighbours=No
 
 
 @njit(cache=True, fastmath=True, inline="always")
+def _kernel_weight(kc, vol_j, r):
+    """V_j W(r), the pair term of Eq. 1 (of f = 1)."""
+    return vol_j * eval_c(kc, r)[0]
+
+
+@njit(cache=True, fastmath=True, inline="always")
 def _interpolation_weight(pos, vol, kc, i, j, per, three):
     """V_j W_ij of Eq. 1."""
-    return vol[j] * eval_c(kc, math.sqrt(_r2(pos, i, j, per, three)))[0]
+    return _kernel_weight(kc, vol[j], math.sqrt(_r2(pos, i, j, per, three)))
 
 
 @njit(parallel=True, cache=True, fastmath=True)
@@ -739,7 +789,7 @@ def _interpolate(pos, vals, vol, h, kid, eta2, indptr, indices, rows, per, out):
     k = vals.shape[1]
     for t in prange(rows.size):
         i = rows[t]
-        w0 = vol[i] * eval_c(kc, 0.0)[0]
+        w0 = _kernel_weight(kc, vol[i], 0.0)
         # component 0 (the solver's density, every step) in a loop of its own, summed
         # in a scalar: with the other components' loop inside it, this loop took
         # twice as long even when there were none (40k particles, 2D: 4.8 -> 2.4 ms)

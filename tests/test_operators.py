@@ -257,6 +257,29 @@ def test_divergence_eq4_and_interpolation_eq1():
 
 
 @pytest.mark.parametrize("dim", [2, 3])
+@pytest.mark.parametrize("kernel", ["cubic", "wendland2"])
+def test_divergence_and_density_in_one_pass_equal_the_two_operators(dim, kernel):
+    """The solver's one pass at r* (divergence_and_density) gives Eq. 4's divergence and
+    Eq. 1's sum of f = 1 as divergence() and interpolate() do, at the targets (to
+    round-off: the fused loop may sum in another order), and NaN elsewhere; on
+    disordered particles, where neither is trivial."""
+    pos, inside, dx, h = make_lattice(10 if dim == 3 else 20, dim, kernel=kernel,
+                                      amplitude=0.5)
+    rng = np.random.default_rng(3)
+    u = rng.standard_normal((len(pos), dim))
+    vol = dx**dim
+    div, dens = op.divergence_and_density(pos, u, vol, h, kernel=kernel, targets=inside)
+    div_ref = op.divergence(pos, u, vol, h, kernel=kernel, targets=inside)
+    dens_ref = op.interpolate(pos, np.ones(len(pos)), vol, h, kernel=kernel)
+    assert np.abs(div[inside] - div_ref[inside]).max() <= 1e-13 * np.abs(div_ref[inside]).max()
+    assert np.abs(dens[inside] - dens_ref[inside]).max() <= 1e-14
+    assert np.abs(dens[inside] - 1.0).max() > 1e-3       # disorder: not the lattice's 1
+    assert np.isnan(div[~inside]).all() and np.isnan(dens[~inside]).all()
+    with pytest.raises(ValueError, match="one component per dimension"):
+        op.divergence_and_density(pos, u[:, :1], vol, h, kernel=kernel)
+
+
+@pytest.mark.parametrize("dim", [2, 3])
 def test_corrected_divergence_is_exact_for_linear_fields(dim):
     """The trace of the corrected gradient (Eqs. 18-19): exact for a linear velocity
     on disordered particles, where Eq. 4 is off by a percent-sized lattice-sum error."""

@@ -201,8 +201,12 @@ class Solver:
         return nb
 
     def _density(self, pos, nb):
-        return operators.interpolate(pos, np.ones(len(pos)), self.volume, self.h,
-                                     kernel=self.cfg.kernel, neighbours=nb)
+        """sum_j V_j W_ij at every particle (Eq. 1 of f = 1) by the loop the step's
+        PPE source uses (:func:`harness.operators.divergence_and_density`), so that a
+        reference density taken with it is met exactly by a layout that has not moved
+        (tests/test_isph_density_ref.py)."""
+        return operators.divergence_and_density(pos, np.zeros_like(pos), self.volume, self.h,
+                                                kernel=self.cfg.kernel, neighbours=nb)[1]
 
     def _wrap(self, pos):
         if self.periodic:
@@ -319,14 +323,21 @@ class Solver:
         solve_walls = cfg.wall_pressure == "ppe" and st.is_wall.any()
         if not solve_walls:
             self._wall_pressure(r_star, pressure, nb_s, g_solve)
-        ratio = self._density(r_star, nb_s) / st.density_ref
         u_div = u_star
         if cfg.wall_prediction == "body_force" and self.gvec.any():
             u_div = u_star.copy()
             u_div[~fluid] += theta * dt * self.gvec
-        div = operators.divergence(r_star, u_div, self.volume, h, kernel=kernel,
-                                   neighbours=nb_s, targets=fluid,
-                                   corrected=cfg.divergence == "corrected")
+        if cfg.divergence == "corrected":
+            density = self._density(r_star, nb_s)
+            div = operators.divergence(r_star, u_div, self.volume, h, kernel=kernel,
+                                       neighbours=nb_s, targets=fluid, corrected=True)
+        else:
+            # one pass for both (the fluid's; the PPE rows of solved walls take
+            # neither): the same sums as divergence() and _density(), to round-off
+            div, density = operators.divergence_and_density(
+                r_star, u_div, self.volume, h, kernel=kernel, neighbours=nb_s,
+                targets=fluid)
+        ratio = density / st.density_ref
         solved, singular, absorb = None, not st.is_wall.any(), None
         if solve_walls:
             coupled, wall_rhs = ppe.wall_rows(r_star, self.volume, st.is_wall, cfg.rho,
