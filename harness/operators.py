@@ -123,7 +123,19 @@ def pair_weight(kc, r2, vol_j, eta2):
     VISC-03 (Eq. 17), the moment matrix of Eq. 19, the corrected gradient and
     the PPE Laplacian of Eq. 14 (harness.isph.ppe) all use it.
     """
-    return vol_j * f_c(kc, math.sqrt(r2)) * r2 / (r2 + eta2)
+    return regularised(pair_f(kc, r2, vol_j), r2, eta2)
+
+
+@njit(cache=True, inline="always")
+def pair_f(kc, r2, vol_j):
+    """V_j F(r): V_j grad_i W_ij = V_j F(r) r_ij (Eq. 2's pair term, F = (dW/dr)/r)."""
+    return vol_j * f_c(kc, math.sqrt(r2))
+
+
+@njit(cache=True, inline="always")
+def regularised(f, r2, eta2):
+    """The pair weight from f = V_j F(r): f r^2 / (r^2 + eta^2) (:func:`pair_weight`)."""
+    return f * r2 / (r2 + eta2)
 
 
 def _per(nb, pos):
@@ -207,11 +219,14 @@ def _visc02_printed(pos, vals, vol, h, kid, eta2, indptr, indices, rows, per, ou
 
 
 @njit(cache=True, fastmath=True, inline="always")
-def _moment_sums(pos, vals, vol, kc, eta2, indptr, indices, per, i, m, b, s, rhs):
+def _moment_sums(pos, vals, vol, kc, eta2, indptr, indices, per, i, m, b, s, rhs, gc,
+                 with_gc):
     """The sums of particle i shared by VISC-03 and the corrected gradient.
 
     m = sum_j w_ij x x^T (Eq. 19's matrix is -m), b = sum_j w_ij x,
-    s = sum_j w_ij u_ij, rhs = sum_j w_ij (u_j - u_i) x  (x = r_j - r_i).
+    s = sum_j w_ij u_ij, rhs = sum_j w_ij (u_j - u_i) x  (x = r_j - r_i); with
+    ``with_gc`` also gc = sum_j V_j F(r) r_ij = -sum_j V_j F(r) x, Eq. 2 of f = 1
+    (the shifting's concentration gradient, from the same pass).
 
     m and b are summed in scalars, one loop per dimension: summed into the
     arrays, whose stores the compiler cannot keep in registers, the corrected
@@ -226,11 +241,17 @@ def _moment_sums(pos, vals, vol, kc, eta2, indptr, indices, per, i, m, b, s, rhs
         # at 40k: 14.8 -> 12.5 ms)
         m00 = m01 = m11 = b0 = b1 = 0.0
         s0 = s1 = r00 = r01 = r10 = r11 = 0.0
+        g0 = g1 = 0.0
         for p in range(indptr[i], indptr[i + 1]):
             j = indices[p]
             x0 = _sep(pos, i, j, 0, per)
             x1 = _sep(pos, i, j, 1, per)
-            w = pair_weight(kc, x0 * x0 + x1 * x1, vol[j], eta2)
+            r2 = x0 * x0 + x1 * x1
+            f = pair_f(kc, r2, vol[j])
+            w = regularised(f, r2, eta2)
+            if with_gc:
+                g0 -= f * x0
+                g1 -= f * x1
             wx0 = w * x0
             wx1 = w * x1
             b0 += wx0
@@ -257,14 +278,23 @@ def _moment_sums(pos, vals, vol, kc, eta2, indptr, indices, per, i, m, b, s, rhs
         s[0], rhs[0, 0], rhs[1, 0] = s0, r00, r10
         if k > 1:
             s[1], rhs[0, 1], rhs[1, 1] = s1, r01, r11
+        if with_gc:
+            gc[0], gc[1] = g0, g1
         return
     m00 = m01 = m02 = m11 = m12 = m22 = b0 = b1 = b2 = 0.0
+    g0 = g1 = g2 = 0.0
     for p in range(indptr[i], indptr[i + 1]):
         j = indices[p]
         x0 = _sep(pos, i, j, 0, per)
         x1 = _sep(pos, i, j, 1, per)
         x2 = _sep(pos, i, j, 2, per)
-        w = pair_weight(kc, x0 * x0 + x1 * x1 + x2 * x2, vol[j], eta2)
+        r2 = x0 * x0 + x1 * x1 + x2 * x2
+        f = pair_f(kc, r2, vol[j])
+        w = regularised(f, r2, eta2)
+        if with_gc:
+            g0 -= f * x0
+            g1 -= f * x1
+            g2 -= f * x2
         wx0 = w * x0
         wx1 = w * x1
         wx2 = w * x2
@@ -287,6 +317,8 @@ def _moment_sums(pos, vals, vol, kc, eta2, indptr, indices, per, i, m, b, s, rhs
     m[1, 0], m[1, 1], m[1, 2] = m01, m11, m12
     m[2, 0], m[2, 1], m[2, 2] = m02, m12, m22
     b[0], b[1], b[2] = b0, b1, b2
+    if with_gc:
+        gc[0], gc[1], gc[2] = g0, g1, g2
 
 
 @njit(parallel=True, cache=True, fastmath=True)
@@ -303,7 +335,8 @@ def _visc03(pos, vals, vol, h, kid, eta2, indptr, indices, rows, per, out):
         minv = np.empty((d, d))
         for t in range(ch * CHUNK, min((ch + 1) * CHUNK, rows.size)):
             i = rows[t]
-            _moment_sums(pos, vals, vol, kc, eta2, indptr, indices, per, i, m, b, s, rhs)
+            _moment_sums(pos, vals, vol, kc, eta2, indptr, indices, per, i, m, b, s, rhs,
+                         b, False)
             tr = 0.0
             for a in range(d):
                 tr += m[a, a]
@@ -557,8 +590,17 @@ def laplacian(model, pos, values, volume, h, *, kernel="cubic", eta=None,
     return _finish(out, rows, scalar)
 
 
-@njit(parallel=True, cache=True, fastmath=True)
+@njit(cache=True)
 def _gradient_corrected(pos, vals, vol, h, kid, eta2, indptr, indices, rows, per, out):
+    _gradient_corrected_gc(pos, vals, vol, h, kid, eta2, indptr, indices, rows, per, out,
+                           np.empty((0, pos.shape[1])), False)
+
+
+@njit(parallel=True, cache=True, fastmath=True)
+def _gradient_corrected_gc(pos, vals, vol, h, kid, eta2, indptr, indices, rows, per, out,
+                           grad_c, with_gc):
+    """The corrected gradient into out; with ``with_gc`` also Eq. 2's gradient of
+    f = 1 into grad_c (see _moment_sums)."""
     d = pos.shape[1]
     kc = kernel_constants(kid, h, d)
     k = vals.shape[1]
@@ -568,9 +610,14 @@ def _gradient_corrected(pos, vals, vol, h, kid, eta2, indptr, indices, rows, per
         s = np.empty(k)
         rhs = np.empty((d, k))
         minv = np.empty((d, d))
+        gc = np.empty(d)
         for t in range(ch * CHUNK, min((ch + 1) * CHUNK, rows.size)):
             i = rows[t]
-            _moment_sums(pos, vals, vol, kc, eta2, indptr, indices, per, i, m, b, s, rhs)
+            _moment_sums(pos, vals, vol, kc, eta2, indptr, indices, per, i, m, b, s, rhs,
+                         gc, with_gc)
+            if with_gc:
+                for a in range(d):
+                    grad_c[i, a] = gc[a]
             _inverse_sym(m, d, minv)
             for c in range(k):
                 for a in range(d):
@@ -767,6 +814,23 @@ def pressure_gradient(pos, pressure, volume, h, *, kernel="cubic", neighbours=No
     _pressure_gradient(pos, vals, vol, h, kid, 0.0,
         nb.indptr, nb.indices, rows, _per(nb, pos), out)
     return _finish(out, rows, False)
+
+
+def gradient_and_concentration_gradient(pos, values, volume, h, *, kernel="cubic",
+                                        eta=None, neighbours=None, targets=None):
+    """(:func:`gradient` of ``values``, corrected, and grad C = sum_j V_j grad_i W_ij,
+    Eq. 2 of f = 1 as :func:`gradient` with ``corrected=False`` gives it), at
+    ``targets`` (NaN elsewhere), from one pass over the pairs: the shifting needs
+    both at the same positions (Lind et al.'s grad C for the shift, the velocity's
+    gradient for the carry)."""
+    pos, vals, scalar, vol, h, kid, eta, nb, rows = _prepare(
+        pos, values, volume, h, kernel, eta, neighbours, targets)
+    out = np.zeros((pos.shape[0], vals.shape[1], pos.shape[1]))
+    grad_c = np.zeros((pos.shape[0], pos.shape[1]))
+    _gradient_corrected_gc(pos, vals, vol, h, kid, eta * eta, nb.indptr, nb.indices, rows,
+                           _per(nb, pos), out, grad_c, True)
+    out = _finish(out, rows, False)
+    return (out[:, 0, :] if scalar else out), _finish(grad_c, rows, False)
 
 
 @njit(cache=True, fastmath=True, inline="always")

@@ -280,6 +280,28 @@ def test_divergence_and_density_in_one_pass_equal_the_two_operators(dim, kernel)
 
 
 @pytest.mark.parametrize("dim", [2, 3])
+@pytest.mark.parametrize("k", [1, 3])
+def test_gradient_and_concentration_gradient_in_one_pass_equal_the_two_gradients(dim, k):
+    """The shifting's one pass (gradient_and_concentration_gradient) gives the corrected
+    gradient of the values and Eq. 2's gradient of f = 1 as gradient() does with
+    corrected=True and corrected=False, at the targets (to round-off), NaN elsewhere;
+    on disordered particles, where grad C is not zero."""
+    pos, inside, dx, h = make_lattice(10 if dim == 3 else 20, dim, amplitude=0.5)
+    rng = np.random.default_rng(4)
+    u = rng.standard_normal((len(pos), k))
+    vol = dx**dim
+    grad_u, grad_c = op.gradient_and_concentration_gradient(pos, u[:, 0] if k == 1 else u,
+                                                            vol, h, targets=inside)
+    ref_u = op.gradient(pos, u[:, 0] if k == 1 else u, vol, h, targets=inside)
+    ref_c = op.gradient(pos, np.ones(len(pos)), vol, h, corrected=False, targets=inside)
+    assert grad_u.shape == ref_u.shape and grad_c.shape == (len(pos), dim)
+    assert np.abs(grad_u[inside] - ref_u[inside]).max() <= 1e-12 * np.abs(ref_u[inside]).max()
+    assert np.abs(grad_c[inside] - ref_c[inside]).max() <= 1e-12 * np.abs(ref_c[inside]).max()
+    assert np.abs(ref_c[inside]).max() > 0.1    # disorder (a lattice: below 1e-12)
+    assert np.isnan(grad_u[~inside]).all() and np.isnan(grad_c[~inside]).all()
+
+
+@pytest.mark.parametrize("dim", [2, 3])
 def test_corrected_divergence_is_exact_for_linear_fields(dim):
     """The trace of the corrected gradient (Eqs. 18-19): exact for a linear velocity
     on disordered particles, where Eq. 4 is off by a percent-sized lattice-sum error."""

@@ -33,12 +33,14 @@ from .. import operators
 
 
 def shift_vectors(pos, velocity, fluid, volume, h, dt, a_coeff, max_shift, *, kernel,
-                  neighbours):
+                  neighbours, grad_c=None):
     """(delta r, at_clip): the shifts of the fluid particles (zero for walls), clipped
-    to max_shift, and how many of them are at the clip."""
-    n = len(pos)
-    grad_c = operators.gradient(pos, np.ones(n), volume, h, corrected=False, kernel=kernel,
-                                neighbours=neighbours, targets=fluid)
+    to max_shift, and how many of them are at the clip.  ``grad_c``: the
+    concentration gradient at ``pos`` if already known (the solver's, from
+    :func:`harness.operators.gradient_and_concentration_gradient`)."""
+    if grad_c is None:
+        grad_c = operators.gradient(pos, np.ones(len(pos)), volume, h, corrected=False,
+                                    kernel=kernel, neighbours=neighbours, targets=fluid)
     dr = np.empty_like(pos)
     at_clip = _fickian_shift(grad_c, np.ascontiguousarray(velocity, dtype=float),
                              np.ascontiguousarray(fluid, dtype=np.bool_),
@@ -100,13 +102,16 @@ def near_walls(fluid, neighbours, levels=2):
 
 
 def carry_velocity(pos, velocity_ext, dr, fluid, volume, h, *, kernel, neighbours,
-                   order=1):
+                   order=1, grad_u=None):
     """u_i + (delta r_i . grad) u_i for fluid particles; with ``order=2`` also
-    (1/2) delta r_i . H_i . delta r_i, except next to walls (:func:`near_walls`)."""
+    (1/2) delta r_i . H_i . delta r_i, except next to walls (:func:`near_walls`).
+    ``grad_u``: the corrected gradient of ``velocity_ext`` at the fluid particles if
+    already known."""
     if order not in CARRY_ORDERS:
         raise ValueError(f"carry order must be one of {CARRY_ORDERS}, got {order!r}")
-    grad_u = operators.gradient(pos, velocity_ext, volume, h, corrected=True, kernel=kernel,
-                                neighbours=neighbours, targets=fluid)
+    if grad_u is None:
+        grad_u = operators.gradient(pos, velocity_ext, volume, h, corrected=True,
+                                    kernel=kernel, neighbours=neighbours, targets=fluid)
     out = velocity_ext.copy()
     np.add(out, np.einsum("ncd,nd->nc", grad_u, dr), out=out, where=fluid[:, None])
     if order == 2:

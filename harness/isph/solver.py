@@ -412,16 +412,20 @@ class Solver:
         if cfg.shifting:
             t0 = time.perf_counter()
             clip = cfg.shift_clip()
+            u_ext_n = self._ghost(r_new, u_new, nb_n)
+            # the shift's grad C and the carry's velocity gradient from one pass
+            grad_u, grad_c = operators.gradient_and_concentration_gradient(
+                r_new, u_ext_n, self.volume, h, kernel=kernel, neighbours=nb_n,
+                targets=fluid)
             dr, at_clip = shifting.shift_vectors(r_new, u_new, fluid, self.volume, h, dt,
                                                  cfg.shift_a, clip, kernel=kernel,
-                                                 neighbours=nb_n)
+                                                 neighbours=nb_n, grad_c=grad_c)
             # a shift at the clip is not the Fickian one: a large fraction means the
             # clip, not A, sets how far particles move (see SolverConfig.shift_clip)
             self._clipped = at_clip / max(self._n_fluid, 1)
-            u_ext_n = self._ghost(r_new, u_new, nb_n)
             u_new = shifting.carry_velocity(r_new, u_ext_n, dr, fluid, self.volume, h,
                                             kernel=kernel, neighbours=nb_n,
-                                            order=cfg.shift_carry)
+                                            order=cfg.shift_carry, grad_u=grad_u)
             np.copyto(u_new, st.velocity, where=self._wall_col)
             r_new = self._wrap(r_new + dr)
             tm["shifting"] += time.perf_counter() - t0
