@@ -8,11 +8,11 @@ named test checks that claim numerically.  The report renders this table.
 FORMULA_AUDIT = [
     {"equation": "Eq. 1", "printed": "f_i = sum_j V_j f_j W_ij",
      "verdict": "consistent as printed (self term j = i included)",
-     "implemented": "operators.interpolate",
+     "implemented": "operators.interpolate; in the solver's step operators.divergence_and_density (f = 1, the same pair term)",
      "test": "tests/test_operators.py::test_divergence_eq4_and_interpolation_eq1"},
     {"equation": "Eq. 2", "printed": "grad f_i = sum_j V_j f_j grad_i W_ij",
      "verdict": "consistent as printed (zeroth-order consistent only where sum_j V_j grad W = 0)",
-     "implemented": "operators.gradient(corrected=False)",
+     "implemented": "operators.gradient(corrected=False); in the shifting operators.gradient_and_concentration_gradient (f = 1, the same pair factor pair_f)",
      "test": "tests/test_operators.py::test_plain_gradient_eq2_and_pressure_gradient_eq3_on_lattice"},
     {"equation": "Eq. 3", "printed": "grad P_i = rho_i sum_j m_j (P_j/rho_j^2 + P_i/rho_i^2) grad_i W_ij",
      "verdict": "consistent as printed",
@@ -20,7 +20,7 @@ FORMULA_AUDIT = [
      "test": "tests/test_operators.py::test_plain_gradient_eq2_and_pressure_gradient_eq3_on_lattice"},
     {"equation": "Eq. 4", "printed": "div u_i = -(1/rho_i) sum_{i=1}^N m_j u_ij . grad_i W_ij",
      "verdict": "consistent; the summation index is misprinted (i for j)",
-     "implemented": "operators.divergence (sum over j)",
+     "implemented": "operators.divergence (sum over j); in the solver's step operators.divergence_and_density (the same pair term)",
      "test": "tests/test_operators.py::test_divergence_eq4_and_interpolation_eq1"},
     {"equation": "Eq. 14", "printed": "sum_j m_j 8/(rho_i+rho_j)^2 P_ij r_ij . grad_i W /(r_ij^2+eta^2)",
      "verdict": "consistent as printed; for constant density it is (1/rho) times the VISC-01 form, "

@@ -64,7 +64,7 @@ def kernel_constants(kid, h, dim):
     return kid, 1.0 / h, s, s / h, s / (h * h)
 
 
-@njit(cache=True, fastmath=True, inline="always")
+@njit(cache=True, fastmath=True)
 def eval_c(kc, r):
     """(W, dW/dr, d2W/dr2) at r, with constants ``kc`` from kernel_constants."""
     kid, ih, s0, s1, s2 = kc

@@ -121,7 +121,9 @@ def pair_weight(kc, r2, vol_j, eta2):
 
     The one place the regularised pair weight is written: VISC-01 (Eq. 15),
     VISC-03 (Eq. 17), the moment matrix of Eq. 19, the corrected gradient and
-    the PPE Laplacian of Eq. 14 (harness.isph.ppe) all use it.
+    the PPE Laplacian of Eq. 14 (harness.isph.ppe) all use it, or its two factors
+    :func:`pair_f` and :func:`regularised` where the sums need V_j F(r) as well
+    (:func:`_moment_sums`).
     """
     return regularised(pair_f(kc, r2, vol_j), r2, eta2)
 
@@ -225,8 +227,9 @@ def _moment_sums(pos, vals, vol, kc, eta2, indptr, indices, per, i, m, b, s, rhs
 
     m = sum_j w_ij x x^T (Eq. 19's matrix is -m), b = sum_j w_ij x,
     s = sum_j w_ij u_ij, rhs = sum_j w_ij (u_j - u_i) x  (x = r_j - r_i); with
-    ``with_gc`` also gc = sum_j V_j F(r) r_ij = -sum_j V_j F(r) x, Eq. 2 of f = 1
-    (the shifting's concentration gradient, from the same pass).
+    ``with_gc`` also gc = sum_j V_j F(r) r_ij = -sum_j pair_f x, Eq. 2 of f = 1
+    (the shifting's concentration gradient, from the same pass; pair_f is the
+    factor of Eq. 2's pair term that :func:`_plain_gradient_pair` returns too).
 
     m and b are summed in scalars, one loop per dimension: summed into the
     arrays, whose stores the compiler cannot keep in registers, the corrected
@@ -635,7 +638,7 @@ def _plain_gradient_pair(pos, vol, kc, i, j, per, three):
     x0 = -_sep(pos, i, j, 0, per)
     x1 = -_sep(pos, i, j, 1, per)
     x2 = -_sep(pos, i, j, 2, per) if three else 0.0
-    return vol[j] * f_c(kc, math.sqrt(x0 * x0 + x1 * x1 + x2 * x2)), x0, x1, x2
+    return pair_f(kc, x0 * x0 + x1 * x1 + x2 * x2, vol[j]), x0, x1, x2
 
 
 @njit(parallel=True, cache=True, fastmath=True)

@@ -256,21 +256,45 @@ def test_divergence_eq4_and_interpolation_eq1():
     assert np.abs(fi / f[inside] - 1).max() < 5e-3
 
 
+def _fused_layout(dim, periodic, kernel="cubic"):
+    """Disordered particles (0.5 dx) for the one-pass operators: a padded lattice with
+    its inner particles as targets, or a periodic unit box (every particle a target)
+    with its periodic neighbour list."""
+    from harness.kernels import support_radius
+    from harness.neighbours import find_neighbours
+
+    n = 10 if dim == 3 else 20
+    if not periodic:
+        pos, inside, dx, h = make_lattice(n, dim, kernel=kernel, amplitude=0.5)
+        return pos, inside, dx, h, None
+    from harness import particles
+
+    dx = 1.0 / n
+    h = 1.3 * dx
+    pos, _ = particles.lattice(n, dim, pad=0)
+    pos = particles.perturb(pos, dx, 0.5, 7) % 1.0
+    nb = find_neighbours(pos, support_radius(kernel, h), period=(1.0,) * dim)
+    inside = np.ones(len(pos), dtype=bool)
+    inside[::7] = False          # a target subset, so the NaN rows are tested too
+    return pos, inside, dx, h, nb
+
+
+@pytest.mark.parametrize("periodic", [False, True])
 @pytest.mark.parametrize("dim", [2, 3])
 @pytest.mark.parametrize("kernel", ["cubic", "wendland2"])
-def test_divergence_and_density_in_one_pass_equal_the_two_operators(dim, kernel):
+def test_divergence_and_density_in_one_pass_equal_the_two_operators(dim, kernel, periodic):
     """The solver's one pass at r* (divergence_and_density) gives Eq. 4's divergence and
     Eq. 1's sum of f = 1 as divergence() and interpolate() do, at the targets (to
     round-off: the fused loop may sum in another order), and NaN elsewhere; on
     disordered particles, where neither is trivial."""
-    pos, inside, dx, h = make_lattice(10 if dim == 3 else 20, dim, kernel=kernel,
-                                      amplitude=0.5)
+    pos, inside, dx, h, nb = _fused_layout(dim, periodic, kernel)
     rng = np.random.default_rng(3)
     u = rng.standard_normal((len(pos), dim))
     vol = dx**dim
-    div, dens = op.divergence_and_density(pos, u, vol, h, kernel=kernel, targets=inside)
-    div_ref = op.divergence(pos, u, vol, h, kernel=kernel, targets=inside)
-    dens_ref = op.interpolate(pos, np.ones(len(pos)), vol, h, kernel=kernel)
+    div, dens = op.divergence_and_density(pos, u, vol, h, kernel=kernel, targets=inside,
+                                          neighbours=nb)
+    div_ref = op.divergence(pos, u, vol, h, kernel=kernel, targets=inside, neighbours=nb)
+    dens_ref = op.interpolate(pos, np.ones(len(pos)), vol, h, kernel=kernel, neighbours=nb)
     assert np.abs(div[inside] - div_ref[inside]).max() <= 1e-13 * np.abs(div_ref[inside]).max()
     assert np.abs(dens[inside] - dens_ref[inside]).max() <= 1e-14
     assert np.abs(dens[inside] - 1.0).max() > 1e-3       # disorder: not the lattice's 1
@@ -279,21 +303,25 @@ def test_divergence_and_density_in_one_pass_equal_the_two_operators(dim, kernel)
         op.divergence_and_density(pos, u[:, :1], vol, h, kernel=kernel)
 
 
+@pytest.mark.parametrize("periodic", [False, True])
 @pytest.mark.parametrize("dim", [2, 3])
-@pytest.mark.parametrize("k", [1, 3])
-def test_gradient_and_concentration_gradient_in_one_pass_equal_the_two_gradients(dim, k):
+@pytest.mark.parametrize("k", [1, 2, 3])
+def test_gradient_and_concentration_gradient_in_one_pass_equal_the_two_gradients(dim, k,
+                                                                                  periodic):
     """The shifting's one pass (gradient_and_concentration_gradient) gives the corrected
     gradient of the values and Eq. 2's gradient of f = 1 as gradient() does with
     corrected=True and corrected=False, at the targets (to round-off), NaN elsewhere;
     on disordered particles, where grad C is not zero."""
-    pos, inside, dx, h = make_lattice(10 if dim == 3 else 20, dim, amplitude=0.5)
+    pos, inside, dx, h, nb = _fused_layout(dim, periodic)
     rng = np.random.default_rng(4)
     u = rng.standard_normal((len(pos), k))
     vol = dx**dim
     grad_u, grad_c = op.gradient_and_concentration_gradient(pos, u[:, 0] if k == 1 else u,
-                                                            vol, h, targets=inside)
-    ref_u = op.gradient(pos, u[:, 0] if k == 1 else u, vol, h, targets=inside)
-    ref_c = op.gradient(pos, np.ones(len(pos)), vol, h, corrected=False, targets=inside)
+                                                            vol, h, targets=inside,
+                                                            neighbours=nb)
+    ref_u = op.gradient(pos, u[:, 0] if k == 1 else u, vol, h, targets=inside, neighbours=nb)
+    ref_c = op.gradient(pos, np.ones(len(pos)), vol, h, corrected=False, targets=inside,
+                        neighbours=nb)
     assert grad_u.shape == ref_u.shape and grad_c.shape == (len(pos), dim)
     assert np.abs(grad_u[inside] - ref_u[inside]).max() <= 1e-12 * np.abs(ref_u[inside]).max()
     assert np.abs(grad_c[inside] - ref_c[inside]).max() <= 1e-12 * np.abs(ref_c[inside]).max()

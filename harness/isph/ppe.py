@@ -173,7 +173,8 @@ def assemble(pos, vol, is_wall, kc, eta2, nb, per, solved=None):
     # the neighbour lists carry a skin beyond the kernel support, whose pairs have
     # c_ij = 0 exactly: 14 % of the entries in the developed dx = 0.005 cylinder flow.
     # Dropped, they no longer cost a pass in every smoothing sweep and sparse product.
-    # Ruge-Stueben builds the same hierarchy (solutions equal to 2e-16 relative, 8-12 %
+    # Ruge-Stueben (classical interpolation, measured before direct became the
+    # default) builds the same hierarchy (solutions equal to 2e-16 relative, 8-12 %
     # less PPE time); smoothed aggregation's strength test (theta = 0) counted stored
     # zeros as connections, so its aggregates change and its solutions move within
     # the CG tolerance

@@ -333,7 +333,8 @@ class Solver:
                                        neighbours=nb_s, targets=fluid, corrected=True)
         else:
             # one pass for both (the fluid's; the PPE rows of solved walls take
-            # neither): the same sums as divergence() and _density(), to round-off
+            # neither): the density is _density()'s, the divergence divergence()'s
+            # to round-off
             div, density = operators.divergence_and_density(
                 r_star, u_div, self.volume, h, kernel=kernel, neighbours=nb_s,
                 targets=fluid)
