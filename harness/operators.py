@@ -698,8 +698,9 @@ def gradient(pos, values, volume, h, *, corrected=True, kernel="cubic", eta=None
 
 
 @njit(cache=True, fastmath=True, inline="always")
-def _divergence_pair(pos, vals, i, j, per, three):
-    """(|r_ij|, u_ij . r_ij) for Eq. 4's pair term V_j F(r) u_ij . r_ij."""
+def _divergence_pair(pos, vals, vol, kc, i, j, per, three):
+    """(V_j F(r) u_ij . r_ij, |r_ij|): Eq. 4's pair term (summed and negated, the
+    divergence) and the distance."""
     x0 = -_sep(pos, i, j, 0, per)
     x1 = -_sep(pos, i, j, 1, per)
     r2 = x0 * x0 + x1 * x1
@@ -708,7 +709,8 @@ def _divergence_pair(pos, vals, i, j, per, three):
         x2 = -_sep(pos, i, j, 2, per)
         r2 += x2 * x2
         udotr += (vals[i, 2] - vals[j, 2]) * x2
-    return math.sqrt(r2), udotr
+    r = math.sqrt(r2)
+    return vol[j] * f_c(kc, r) * udotr, r
 
 
 @njit(parallel=True, cache=True, fastmath=True)
@@ -721,8 +723,7 @@ def _divergence(pos, vals, vol, h, kid, eta2, indptr, indices, rows, per, out):
         acc = 0.0
         for p in range(indptr[i], indptr[i + 1]):
             j = indices[p]
-            r, udotr = _divergence_pair(pos, vals, i, j, per, three)
-            acc += vol[j] * f_c(kc, r) * udotr
+            acc += _divergence_pair(pos, vals, vol, kc, i, j, per, three)[0]
         out[i, 0] = -acc
 
 
@@ -739,8 +740,8 @@ def _divergence_density(pos, vals, vol, h, kid, eta2, indptr, indices, rows, per
         dens = _kernel_weight(kc, vol[i], 0.0)
         for p in range(indptr[i], indptr[i + 1]):
             j = indices[p]
-            r, udotr = _divergence_pair(pos, vals, i, j, per, three)
-            acc += vol[j] * f_c(kc, r) * udotr
+            term, r = _divergence_pair(pos, vals, vol, kc, i, j, per, three)
+            acc += term
             dens += _kernel_weight(kc, vol[j], r)
         out[i, 0] = -acc
         out[i, 1] = dens
