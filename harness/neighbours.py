@@ -47,11 +47,41 @@ class Neighbours:
         """Number of directed pairs (i, j), i != j."""
         return int(self.indptr[-1])
 
-    def touching(self, mask) -> np.ndarray:
-        """Bool per particle: its row lists at least one particle of ``mask``."""
-        n = self.indptr.size - 1
-        rows = np.repeat(np.arange(n), np.diff(self.indptr))
-        return np.bincount(rows, weights=np.asarray(mask)[self.indices], minlength=n) > 0
+    def touching(self, mask, pos=None, within=None) -> np.ndarray:
+        """Bool per particle: its row lists at least one particle of ``mask``; with
+        ``pos`` and ``within``, one closer than ``within`` at ``pos`` (minimum image),
+        so that the answer does not depend on how far beyond ``within`` the list
+        reaches (its skin)."""
+        mask = np.asarray(mask, dtype=bool)
+        if within is None:
+            n = self.indptr.size - 1
+            rows = np.repeat(np.arange(n), np.diff(self.indptr))
+            return np.bincount(rows, weights=mask[self.indices], minlength=n) > 0
+        pos = np.ascontiguousarray(pos, dtype=np.float64)
+        per = np.zeros(pos.shape[1]) if self.period is None else \
+            np.ascontiguousarray(self.period, dtype=np.float64)
+        out = np.zeros(self.indptr.size - 1, dtype=np.bool_)
+        _touching_within(pos, mask, self.indptr, self.indices, per, float(within)**2, out)
+        return out
+
+
+@njit(cache=True)
+def _touching_within(pos, mask, indptr, indices, per, r2max, out):
+    d = pos.shape[1]
+    for i in range(indptr.size - 1):
+        for k in range(indptr[i], indptr[i + 1]):
+            j = indices[k]
+            if not mask[j]:
+                continue
+            r2 = 0.0
+            for a in range(d):
+                x = pos[j, a] - pos[i, a]
+                if per[a] > 0.0:
+                    x -= per[a] * np.round(x / per[a])
+                r2 += x * x
+            if r2 < r2max:
+                out[i] = True
+                break
 
 
 @njit(cache=True)

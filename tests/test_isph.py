@@ -255,6 +255,31 @@ def test_second_order_carry_stays_first_order_next_to_walls():
     assert np.abs(first[inner] - exact[inner]).max() > 0.5 * (0.09 * dx) ** 2 * 0.5
 
 
+def test_the_carry_band_next_to_walls_does_not_depend_on_the_lists_skin():
+    """The band the second-order carry leaves at first order is two hops within the
+    kernel support of a wall, whatever skin the list carries: the solver sizes its
+    skin from the flow (Solver._next_skin), and results must not follow.  Counted by
+    list hops instead, a wider skin takes in more rows."""
+    pos, wall, dx = channel()
+    fluid = ~wall
+    support = support_radius("cubic", 1.3 * dx)
+    bands, by_hops = {}, {}
+    for skin in (0.0, 0.2, 0.4, 1.0):
+        nb = find_neighbours(pos, support + skin * dx, period=(1.0, 0.0))
+        bands[skin] = shifting.near_walls(fluid, nb, pos=pos, reach=support)
+        by_hops[skin] = shifting.near_walls(fluid, nb)
+    for skin in (0.2, 0.4, 1.0):
+        assert np.array_equal(bands[skin], bands[0.0])
+    assert np.array_equal(by_hops[0.0], bands[0.0])
+    assert by_hops[1.0].sum() > bands[0.0].sum()
+    # the band: within two supports of the innermost wall row, and every fluid
+    # particle within one support of it (a wall particle lies straight below)
+    depth = np.minimum(pos[:, 1], 1.0 - pos[:, 1])
+    edge = depth[wall].max()
+    assert depth[bands[0.0]].max() < edge + 2 * support
+    assert bands[0.0][fluid & (depth < edge + support)].all()
+
+
 def test_shift_saturates_at_the_clip_when_its_diffusion_number_is_large():
     """The Fickian shift is explicit diffusion with number sigma = A |u| dt / h.
     At the CFL step with A = 20 (sigma = 5) a Taylor-Green run shifts many

@@ -39,6 +39,11 @@ class SolverConfig:
     :data:`.ppe.AMG_METHODS`); ``amg_every``: steps between
     its rebuilds; ``ppe_cycle``: how its V-cycle smooths (:data:`.ppe.PPE_CYCLES`;
     the solution is the same to the CG tolerance, the cost is not).
+    ``skin``: the neighbour lists' least reach beyond the kernel support, in dx;
+    it sets the shift's clip (:meth:`shift_clip`), and the solver widens the
+    skin of a search, up to twice this, when the last step's r_{n+1} - r* needs it
+    (:meth:`.solver.Solver._next_skin`; results do not depend on it beyond the order
+    of sums).
     ``wall_ghost``: the no-slip ghost velocity of wall particles, "adami" (2 u_w
     minus the Shepard mean of the fluid around the wall particle, :mod:`.walls`)
     or "mirror" (2 u_w minus the linear MLS fluid velocity at its mirror point,

@@ -30,6 +30,7 @@ import numpy as np
 from numba import njit, prange
 
 from .. import operators
+from ..kernels import support_radius
 
 
 def shift_vectors(pos, velocity, fluid, volume, h, dt, a_coeff, max_shift, *, kernel,
@@ -84,8 +85,11 @@ def _fickian_shift(grad_c, velocity, fluid, coeff, max_shift, dr):
 CARRY_ORDERS = (1, 2)
 
 
-def near_walls(fluid, neighbours, levels=2):
-    """Fluid particles within ``levels`` neighbour hops of a wall particle.
+def near_walls(fluid, neighbours, levels=2, *, pos=None, reach=None):
+    """Fluid particles within ``levels`` neighbour hops of a wall particle; with
+    ``pos`` and ``reach`` (the kernel support), each hop only to particles closer
+    than ``reach``: the stencil of the gradient and of the Hessian, whatever skin
+    the list carries beyond it.
 
     The second-order carry leaves them at first order: a wall particle's
     velocity is Adami's ghost 2 u_w - u~, which mirrors the profile across
@@ -97,7 +101,7 @@ def near_walls(fluid, neighbours, levels=2):
     """
     mark = ~fluid
     for _ in range(levels):
-        mark = mark | neighbours.touching(mark)
+        mark = mark | neighbours.touching(mark, pos, reach)
     return mark & fluid
 
 
@@ -117,7 +121,8 @@ def carry_velocity(pos, velocity_ext, dr, fluid, volume, h, *, kernel, neighbour
     if order == 2:
         # every neighbour of these is fluid with only fluid neighbours, so the
         # gradients the Hessian differences are all wall-free
-        inner = fluid & ~near_walls(fluid, neighbours)
+        inner = fluid & ~near_walls(fluid, neighbours, pos=pos,
+                                    reach=support_radius(kernel, h))
         n, k, d = grad_u.shape
         hess = operators.gradient(pos, grad_u.reshape(n, k * d), volume, h, corrected=True,
                                   kernel=kernel, neighbours=neighbours,

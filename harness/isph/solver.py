@@ -21,14 +21,18 @@ One step, from (r_n, u_n, p_n):
 8. every ``reorder_every`` steps, the fluid particles renumbered in cell order
    (:meth:`Solver.reorder`).
 
-Neighbour lists carry a skin (``skin`` dx beyond the support) so the list
-built for shifting serves the next step's viscous term; the shift is
-clipped below half the skin, so no pair can be missed.  The list built at r*
+Neighbour lists carry a skin (at least ``skin`` dx beyond the support) so the
+list built for shifting serves the next step's viscous term; the shift is
+clipped below half of ``skin``, so no pair can be missed.  The list built at r*
 serves r_{n+1} as well while r_{n+1} - r* (second order in dt) and the shift
-together stay within half the skin (:meth:`Solver._r_star_list_holds`): one
-neighbour search per step instead of two.  Each step checks at its end that the
-list it carries still holds (a constraint's reflection can move a particle further
-than the shift) and searches anew if not.
+together stay within half the list's skin (:meth:`Solver._r_star_list_holds`): one
+neighbour search per step instead of two.  The skin of the next search is sized
+from the last step's r_{n+1} - r* (:meth:`Solver._next_skin`), so that in a developed
+flow, where that move outgrows ``skin``'s room, the r* list still serves; results do
+not depend on the skin beyond the order of sums (every operator, and the
+second-order carry's band next to walls, counts only pairs within the support).
+Each step checks at its end that the list it carries still holds (a constraint's
+reflection can move a particle further than the shift) and searches anew if not.
 
 A run stops with :class:`SolverDiverged` (reason and step) on NaN,
 |u| > 10 u_ref, a fluid particle leaving the domain, or a PPE that does not
@@ -193,9 +197,17 @@ class Solver:
         return self.state.cpu_s / steps if steps > 0 else float("nan")
 
     # ------------------------------------------------------------ helpers
+    @property
+    def skin(self) -> float:
+        """The skin of the next search (absolute): from ``skin`` dx up to
+        :meth:`_skin_cap`, sized by :meth:`_next_skin`; held by the state."""
+        s = self.state.skin
+        return self.cfg.skin * self.cfg.dx if s is None else s
+
     def _neighbours(self, pos, timed=True):
         t0 = time.perf_counter()
-        nb = find_neighbours(pos, self.radius, period=self.per if self.periodic else None)
+        nb = find_neighbours(pos, self.support + self.skin,
+                             period=self.per if self.periodic else None)
         if timed:
             self.timers["neighbours"] += time.perf_counter() - t0
         return nb
@@ -232,32 +244,70 @@ class Solver:
     def _per(self, nb):
         return operators._per(nb, self.state.pos)
 
-    def _list_holds(self, built, pos, room):
-        """Whether a neighbour list built at ``built`` still holds every pair within
-        the support at ``pos``: a pair is missed only if its two particles close the
-        whole skin between them, so each may move ``room`` <= half the skin (the
-        largest move, by the minimum image across a periodic wrap, strictly below)."""
+    def _largest_move(self, built, pos):
+        """max_i |pos_i - built_i|, by the minimum image across a periodic wrap."""
         moved = pos - built
         for axis in np.flatnonzero(self.per > 0):
             length = self.per[axis]
             moved[:, axis] -= length * np.round(moved[:, axis] / length)
-        return float(np.max(np.einsum("nd,nd->n", moved, moved), initial=0.0)) < room * room
+        return math.sqrt(float(np.max(np.einsum("nd,nd->n", moved, moved), initial=0.0)))
 
-    def _r_star_list_holds(self, r_star, r_new):
+    def _list_holds(self, built, pos, room):
+        """Whether a neighbour list built at ``built`` still holds every pair within
+        the support at ``pos``: a pair is missed only if its two particles close the
+        whole skin between them, so each may move ``room`` <= half the skin (the
+        largest move strictly below)."""
+        return self._largest_move(built, pos) < room
+
+    def _room(self, radius):
+        """How far a particle may move, before the shift, from where a list of this
+        ``radius`` was built: half its skin, less the shift's clip."""
+        room = 0.5 * (radius - self.support)
+        if self.cfg.shifting:
+            room -= self.cfg.shift_clip()
+        return room
+
+    def _r_star_list_holds(self, r_star, r_new, nb=None):
         """Whether the list built at r* may serve r_{n+1} and, after the shift, the
         next step: r_{n+1} - r* is -dt^2 (nu lap u + grad p / rho) / 2 plus the old
         pressure's part, second order in dt, and the shift may add ``shift_clip``,
-        so the r* list serves while r_{n+1} - r* stays below half the skin less the
-        clip.  Whatever moves particles after that (a constraint's reflection) is
-        checked at the end of the step (:meth:`_list_holds`), before the record and
-        the next step use the list.  Results are the same up to the order of sums,
-        except where a list's skin pairs count: the second-order carry's band next
-        to walls (:func:`.shifting.near_walls`, by neighbour hops over the whole
-        list) can then take in other particles, on the safe side."""
-        room = 0.5 * self.cfg.skin * self.cfg.dx
-        if self.cfg.shifting:
-            room -= self.cfg.shift_clip()
-        return self._list_holds(r_star, r_new, room)
+        so the r* list serves while r_{n+1} - r* stays below half its skin less the
+        clip (:meth:`_room`; ``nb`` None: a list of ``skin`` dx).  Whatever moves
+        particles after that (a constraint's reflection) is checked at the end of
+        the step (:meth:`_list_holds`), before the record and the next step use the
+        list.  Results are the same up to the order of sums.  Sizes the next
+        search's skin from the move (:meth:`_next_skin`)."""
+        move = self._largest_move(r_star, r_new)
+        room = self._room(self.radius if nb is None else nb.radius)
+        self.state.skin = self._next_skin(move)
+        return move < room
+
+    #: the next search's room is this many times the last step's r_{n+1} - r*
+    SKIN_MARGIN = 1.5
+
+    def _skin_cap(self):
+        """The largest skin a search takes: twice ``skin`` dx (beyond it the pair
+        loops' extra pairs cost about a second search, measured on the developed
+        n = 200 cylinder flow), and within the periodic box's limit of
+        :data:`~harness.neighbours.MIN_PERIOD_RADII` search radii."""
+        from ..neighbours import MIN_PERIOD_RADII
+
+        cap = 2.0 * self.cfg.skin * self.cfg.dx
+        if self.periodic:
+            box = float(self.per[self.per > 0].min()) / MIN_PERIOD_RADII * (1 - 1e-9)
+            cap = min(cap, box - self.support)
+        return max(cap, self.cfg.skin * self.cfg.dx)
+
+    def _next_skin(self, move):
+        """The skin whose room (:meth:`_room`) is SKIN_MARGIN times ``move``, the
+        last step's largest r_{n+1} - r*, within [``skin`` dx, :meth:`_skin_cap`].
+        From a lattice start that move is tiny and the skin stays at ``skin`` dx; in
+        the developed n = 200 cylinder cavity it reaches 0.024 dx against the
+        default room of 0.01 dx, and two searches per step became one (a skin of
+        about 0.25 dx)."""
+        need = 2.0 * (self.SKIN_MARGIN * move
+                      + (self.cfg.shift_clip() if self.cfg.shifting else 0.0))
+        return min(max(need, self.cfg.skin * self.cfg.dx), self._skin_cap())
 
     def _wall_pressure(self, pos, pressure, nb, g):
         walls.wall_pressure(pos, pressure, self.state.is_wall, self.cfg.rho, g,
@@ -406,7 +456,7 @@ class Solver:
         if obs is not None:
             obs("projected", r_new, u_new, fluid)
 
-        if self._r_star_list_holds(r_star, r_new):
+        if self._r_star_list_holds(r_star, r_new, nb_s):
             nb_n, nb_at = nb_s, r_star
         else:
             nb_n, nb_at = self._neighbours(r_new), r_new.copy()
@@ -449,7 +499,7 @@ class Solver:
             st.grad_p = np.where(self._fluid_col, grad_p / (cfg.rho * theta), 0.0)
             pressure = pressure / theta
         st.pos, st.velocity, st.pressure = r_new, u_new, pressure
-        if not self._list_holds(nb_at, r_new, 0.5 * cfg.skin * cfg.dx):
+        if not self._list_holds(nb_at, r_new, 0.5 * (nb_n.radius - self.support)):
             # moved beyond the half skin since the list was built (a constraint's
             # reflection): search where the particles are, for the record and the
             # next step

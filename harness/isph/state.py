@@ -52,6 +52,11 @@ class FlowState:
     #: its particle through the position update and the shift (unlike the velocity,
     #: it is not Taylor-carried: an O(|dr| |grad grad p|) error of the explicit part)
     grad_p: np.ndarray = None
+    #: the skin (absolute) the solver's next neighbour search takes, sized from the
+    #: last step's move (Solver._next_skin); None: the configured least skin.
+    #: Checkpointed so that a resumed run searches with the skin the uninterrupted
+    #: one would, and sums in the same order
+    skin: float | None = None
 
     def __post_init__(self):
         self.pos = np.ascontiguousarray(self.pos, dtype=np.float64)
@@ -90,6 +95,8 @@ class FlowState:
             extra = {} if self.ppe_walls is None else {"ppe_walls": self.ppe_walls}
             if self.grad_p is not None:
                 extra["grad_p"] = self.grad_p
+            if self.skin is not None:
+                extra["skin"] = self.skin
             np.savez(tmp, pos=self.pos, velocity=self.velocity, is_wall=self.is_wall,
                      pressure=self.pressure, t=self.t, step=self.step,
                      density_ref=self.density_ref, wall_s=self.wall_s, cpu_s=self.cpu_s,
@@ -118,6 +125,7 @@ class FlowState:
                        # before 2026-12-19 the set was not kept: found anew on resume
                        ppe_walls=z["ppe_walls"] if "ppe_walls" in z.files else None,
                        grad_p=z["grad_p"] if "grad_p" in z.files else None,
+                       skin=float(z["skin"]) if "skin" in z.files else None,
                        timers_from_step=(int(z["timers_from_step"]) if "cpu_s" in z.files
                                          else int(z["step"])),
                        **({"ppe_iterations": int(z["ppe_iterations"]),
