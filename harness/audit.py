@@ -8,7 +8,7 @@ named test checks that claim numerically.  The report renders this table.
 FORMULA_AUDIT = [
     {"equation": "Eq. 1", "printed": "f_i = sum_j V_j f_j W_ij",
      "verdict": "consistent as printed (self term j = i included)",
-     "implemented": "operators.interpolate; in the solver's step operators.divergence_and_density (f = 1, the same pair term)",
+     "implemented": "operators.interpolate; in the solver's step the PPE assembly's source sum (isph.ppe.assemble with a velocity: f = 1, the same pair term, _kernel_weight)",
      "test": "tests/test_operators.py::test_divergence_eq4_and_interpolation_eq1"},
     {"equation": "Eq. 2", "printed": "grad f_i = sum_j V_j f_j grad_i W_ij",
      "verdict": "consistent as printed (zeroth-order consistent only where sum_j V_j grad W = 0)",
@@ -20,7 +20,7 @@ FORMULA_AUDIT = [
      "test": "tests/test_operators.py::test_plain_gradient_eq2_and_pressure_gradient_eq3_on_lattice"},
     {"equation": "Eq. 4", "printed": "div u_i = -(1/rho_i) sum_{i=1}^N m_j u_ij . grad_i W_ij",
      "verdict": "consistent; the summation index is misprinted (i for j)",
-     "implemented": "operators.divergence (sum over j); in the solver's step operators.divergence_and_density (the same pair term)",
+     "implemented": "operators.divergence (sum over j); in the solver's step the PPE assembly's source sum (isph.ppe.assemble with a velocity: the same pair term, operators.divergence_pair)",
      "test": "tests/test_operators.py::test_divergence_eq4_and_interpolation_eq1"},
     {"equation": "Eq. 14", "printed": "sum_j m_j 8/(rho_i+rho_j)^2 P_ij r_ij . grad_i W /(r_ij^2+eta^2)",
      "verdict": "consistent as printed; for constant density it is (1/rho) times the VISC-01 form, "

@@ -698,9 +698,13 @@ def gradient(pos, values, volume, h, *, corrected=True, kernel="cubic", eta=None
 
 
 @njit(cache=True, fastmath=True, inline="always")
-def _divergence_pair(pos, vals, vol, kc, i, j, per, three):
-    """(V_j F(r) u_ij . r_ij, |r_ij|): Eq. 4's pair term (summed and negated, the
-    divergence) and the distance."""
+def divergence_pair(pos, vals, vol, kc, i, j, per, three):
+    """(V_j F(r) u_ij . r_ij, |r_ij|^2, V_j F(r)): Eq. 4's pair term (summed and
+    negated, the divergence), the squared distance and :func:`pair_f`, from one
+    pass over the axes.  The one place the term is written: :func:`divergence`,
+    :func:`divergence_and_density`, and the source sums of the PPE assembly
+    (:func:`harness.isph.ppe.assemble`, which builds its matrix entry from the
+    same f)."""
     x0 = -_sep(pos, i, j, 0, per)
     x1 = -_sep(pos, i, j, 1, per)
     r2 = x0 * x0 + x1 * x1
@@ -709,8 +713,15 @@ def _divergence_pair(pos, vals, vol, kc, i, j, per, three):
         x2 = -_sep(pos, i, j, 2, per)
         r2 += x2 * x2
         udotr += (vals[i, 2] - vals[j, 2]) * x2
-    r = math.sqrt(r2)
-    return vol[j] * f_c(kc, r) * udotr, r
+    f = pair_f(kc, r2, vol[j])
+    return f * udotr, r2, f
+
+
+@njit(cache=True, fastmath=True, inline="always")
+def _divergence_pair(pos, vals, vol, kc, i, j, per, three):
+    """(V_j F(r) u_ij . r_ij, |r_ij|): :func:`divergence_pair`'s term and the distance."""
+    term, r2, _ = divergence_pair(pos, vals, vol, kc, i, j, per, three)
+    return term, math.sqrt(r2)
 
 
 @njit(parallel=True, cache=True, fastmath=True)

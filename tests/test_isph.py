@@ -62,6 +62,50 @@ def test_ppe_matrix_is_minus_the_visc01_laplacian():
     assert abs(a - a.T).max() < 1e-12 * abs(a).max()  # symmetric: CG applies
 
 
+@pytest.mark.parametrize("layout", ["channel", "channel, solved walls", "3d box"])
+def test_the_ppe_assembly_sums_the_source_terms_the_operators_give(layout):
+    """ppe.assemble with a velocity: the same matrix (bit for bit) and, from the same
+    pass over the pairs, Eq. 4's divergence and Eq. 1's sum of f = 1 at the fluid
+    particles as operators.divergence and operators.interpolate give them (to
+    round-off), NaN at the walls; on disordered fluid, where neither is trivial."""
+    rng = np.random.default_rng(11)
+    if layout == "3d box":
+        n, dim = 10, 3
+        dx = 1.0 / n
+        pos, _ = particles.lattice(n, dim, pad=0)
+        pos = particles.perturb(pos, dx, 0.3, 2) % 1.0
+        wall, period = np.zeros(len(pos), bool), (1.0, 1.0, 1.0)
+    else:
+        pos, wall, dx = channel()
+        dim, period = 2, (1.0, 0.0)
+        pos[~wall] += rng.uniform(-0.2, 0.2, (int((~wall).sum()), 2)) * dx
+    h = 1.3 * dx
+    vol = np.full(len(pos), dx**dim)
+    kc = kernel_constants(0, h, dim)
+    nb = find_neighbours(pos, support_radius("cubic", h) + 0.2 * dx, period=period)
+    solved = None
+    if layout.endswith("solved walls"):
+        solved = ppe.wall_rows(pos, vol, wall, 1.0, np.array([0.0, -1.0]), kc,
+                               (0.01 * h) ** 2, nb, nb.period)[0]
+        assert solved.any()
+    u = rng.standard_normal((len(pos), dim))
+    bare = ppe.assemble(pos, vol, wall, kc, (0.01 * h) ** 2, nb, nb.period, solved)
+    a, coupling, rows, div, dens = ppe.assemble(pos, vol, wall, kc, (0.01 * h) ** 2, nb,
+                                                nb.period, solved, velocity=u)
+    for m, m_bare in zip((a, coupling), bare[:2]):
+        assert (m != m_bare).nnz == 0 and np.array_equal(m.indptr, m_bare.indptr)
+    assert np.array_equal(rows, bare[2])
+    fluid = ~wall
+    div_ref = op.divergence(pos, u, vol, h, neighbours=nb, targets=fluid)
+    dens_ref = op.interpolate(pos, np.ones(len(pos)), vol, h, neighbours=nb)
+    assert np.abs(div[fluid] - div_ref[fluid]).max() <= 1e-13 * np.abs(div_ref[fluid]).max()
+    assert np.abs(dens[fluid] - dens_ref[fluid]).max() <= 1e-14
+    assert np.abs(dens[fluid] - 1.0).max() > 1e-3
+    assert np.isnan(div[wall]).all() and np.isnan(dens[wall]).all()
+    with pytest.raises(ValueError, match="velocity"):
+        ppe.assemble(pos, vol, wall, kc, (0.01 * h) ** 2, nb, nb.period, velocity=u[:, :1])
+
+
 def test_ppe_matrices_hold_no_pairs_of_the_neighbour_skin():
     """The solver's neighbour lists reach a skin beyond the kernel support; the PPE
     matrices built from them are the ones built from the bare support (the same

@@ -28,12 +28,14 @@ solution is the zero-mean pressure (:meth:`PressureSolver.solve`).
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import scipy.sparse as sp
 from numba import njit, prange
 from scipy.sparse.linalg import LinearOperator, cg
 
-from ..operators import _r2, pair_weight
+from ..operators import _kernel_weight, _r2, divergence_pair, pair_f, pair_weight, regularised
 from .jacobi_cg import jacobi_cg
 from .walls import wall_fluid_pair
 
@@ -58,18 +60,34 @@ def _count(is_wall, known, rows, indptr, indices, counts, wall_counts):
 
 @njit(parallel=True, cache=True)
 def _fill(pos, vol, is_wall, known, unknown, rows, kc, eta2, indptr, indices, per,
-          rowptr, data, cols, wall_rowptr, wall_data, wall_cols):
+          rowptr, data, cols, wall_rowptr, wall_data, wall_cols, velocity, sums):
+    """The rows of Eq. 14's matrix; with ``sums`` of one row per particle (else
+    empty), also Eq. 13's two source sums at the fluid rows from the same pairs:
+    Eq. 4's divergence of ``velocity`` into sums[i, 0] and Eq. 1's sum of f = 1 into
+    sums[i, 1] (the pair terms of :func:`harness.operators.divergence_and_density`)."""
     three = pos.shape[1] == 3
+    with_sums = sums.shape[0] > 0
     for t in prange(rows.size):
         i = rows[t]
         k = rowptr[t] + 1
         kw = wall_rowptr[t]
         diag = 0.0
+        source_row = with_sums and not is_wall[i]
+        div = 0.0
+        dens = _kernel_weight(kc, vol[i], 0.0) if source_row else 0.0
         for p in range(indptr[i], indptr[i + 1]):
             j = indices[p]
             if is_wall[i] and is_wall[j]:
                 continue
-            c = 2.0 * pair_weight(kc, _r2(pos, i, j, per, three), vol[j], eta2)
+            if source_row:
+                term, r2, f = divergence_pair(pos, velocity, vol, kc, i, j, per, three)
+                div += term
+                dens += _kernel_weight(kc, vol[j], math.sqrt(r2))
+            else:
+                r2 = _r2(pos, i, j, per, three)
+                f = pair_f(kc, r2, vol[j])
+            # 2 pair_weight(kc, r2, vol[j], eta2), from its two factors
+            c = 2.0 * regularised(f, r2, eta2)
             diag -= c
             if known[j]:
                 wall_data[kw] = c
@@ -81,6 +99,9 @@ def _fill(pos, vol, is_wall, known, unknown, rows, kc, eta2, indptr, indices, pe
                 k += 1
         data[rowptr[t]] = diag
         cols[rowptr[t]] = t
+        if source_row:
+            sums[i, 0] = -div
+            sums[i, 1] = dens
 
 
 @njit(parallel=True, cache=True)
@@ -122,9 +143,13 @@ def wall_rows(pos, vol, is_wall, rho, gvec, kc, eta2, nb, per):
     return is_wall & (weight > 0.0), rhs
 
 
-def assemble(pos, vol, is_wall, kc, eta2, nb, per, solved=None):
+def assemble(pos, vol, is_wall, kc, eta2, nb, per, solved=None, velocity=None):
     """A (unknowns x unknowns, CSR), the coupling W to the known pressures
-    (unknowns x all particles, CSR, known columns only) and the unknowns' indices.
+    (unknowns x all particles, CSR, known columns only) and the unknowns' indices;
+    with ``velocity``, also (div u, sum_j V_j W_ij) at the fluid particles (NaN at
+    the walls) from the same pass over the pairs: Eq. 4 and Eq. 1 of f = 1, the
+    source terms of Eq. 13 at these positions (the solver's step and its reference
+    density take them from here).
 
     The unknowns are the fluid particles, then the walls in ``solved`` (a bool
     mask; default none).  A fluid row is Eq. 14's Laplacian; a solved wall's row
@@ -160,8 +185,15 @@ def assemble(pos, vol, is_wall, kc, eta2, nb, per, solved=None):
     cols = np.empty(rowptr[-1], dtype=index)
     wall_data = np.empty(wall_rowptr[-1])
     wall_cols = np.empty(wall_rowptr[-1], dtype=index)
+    if velocity is None:
+        vel, sums = np.zeros((0, pos.shape[1])), np.zeros((0, 2))
+    else:
+        vel = np.ascontiguousarray(velocity, dtype=np.float64)
+        if vel.shape != pos.shape:
+            raise ValueError(f"velocity must have the shape of pos {pos.shape}, got {vel.shape}")
+        sums = np.full((len(pos), 2), np.nan)
     _fill(pos, vol, is_wall, known, unknown, rows, kc, eta2, nb.indptr, nb.indices, per,
-          rowptr, data, cols, wall_rowptr, wall_data, wall_cols)
+          rowptr, data, cols, wall_rowptr, wall_data, wall_cols, vel, sums)
     if solved is not None:
         diag = data[rowptr[:-1]]
         lone = diag == 0.0
@@ -180,7 +212,9 @@ def assemble(pos, vol, is_wall, kc, eta2, nb, per, solved=None):
     # the CG tolerance
     a.eliminate_zeros()
     coupling.eliminate_zeros()
-    return a, coupling, rows
+    if velocity is None:
+        return a, coupling, rows
+    return a, coupling, rows, sums[:, 0].copy(), sums[:, 1].copy()
 
 
 def wall_term(coupling, pressure):

@@ -9,7 +9,9 @@ One step, from (r_n, u_n, p_n):
 3. neighbours at r*; wall pressures extrapolated from the last pressure;
    density ratio rho*/rho_0 (Eq. 1 summation over the reference density of
    t = 0) and div u* (Eq. 4, or the corrected divergence; walls at their
-   predicted velocity u_w + dt g, or at u_w, ``wall_prediction``);
+   predicted velocity u_w + dt g, or at u_w, ``wall_prediction``); the density
+   and Eq. 4's divergence come from the pass over the pairs that fills the PPE
+   matrix (:func:`.ppe.assemble`);
 4. PPE (Eqs. 13-14, consistent signs, see :mod:`.ppe`) for the fluid
    pressure; wall pressures updated from it (with ``wall_pressure_sweeps``,
    that many more solves, each with the wall pressures of the last);
@@ -213,12 +215,12 @@ class Solver:
         return nb
 
     def _density(self, pos, nb):
-        """sum_j V_j W_ij at every particle (Eq. 1 of f = 1) by the loop the step's
-        PPE source uses (:func:`harness.operators.divergence_and_density`), so that a
-        reference density taken with it is met exactly by a layout that has not moved
-        (tests/test_isph_density_ref.py)."""
-        return operators.divergence_and_density(pos, np.zeros_like(pos), self.volume, self.h,
-                                                kernel=self.cfg.kernel, neighbours=nb)[1]
+        """sum_j V_j W_ij at the fluid particles (Eq. 1 of f = 1; NaN at walls) by the
+        loop the step's PPE source comes from (:func:`.ppe.assemble`, with a zero
+        velocity), so that a reference density taken with it is met exactly by a
+        layout that has not moved (tests/test_isph_density_ref.py)."""
+        return ppe.assemble(pos, self.volume, self.state.is_wall, self.kc, self.cfg.eta**2,
+                            nb, self._per(nb), velocity=np.zeros_like(pos))[4]
 
     def _wrap(self, pos):
         if self.periodic:
@@ -377,18 +379,6 @@ class Solver:
         if cfg.wall_prediction == "body_force" and self.gvec.any():
             u_div = u_star.copy()
             u_div[~fluid] += theta * dt * self.gvec
-        if cfg.divergence == "corrected":
-            density = self._density(r_star, nb_s)
-            div = operators.divergence(r_star, u_div, self.volume, h, kernel=kernel,
-                                       neighbours=nb_s, targets=fluid, corrected=True)
-        else:
-            # one pass for both (the fluid's; the PPE rows of solved walls take
-            # neither): the density is _density()'s, the divergence divergence()'s
-            # to round-off
-            div, density = operators.divergence_and_density(
-                r_star, u_div, self.volume, h, kernel=kernel, neighbours=nb_s,
-                targets=fluid)
-        ratio = density / st.density_ref
         solved, singular, absorb = None, not st.is_wall.any(), None
         if solve_walls:
             coupled, wall_rhs = ppe.wall_rows(r_star, self.volume, st.is_wall, cfg.rho,
@@ -397,8 +387,16 @@ class Solver:
             if (coupled & ~st.ppe_walls).any():
                 st.ppe_walls = st.ppe_walls | coupled   # a new size: a new hierarchy
             solved = st.ppe_walls
-        a, coupling, rows = ppe.assemble(r_star, self.volume, st.is_wall, self.kc,
-                                         cfg.eta**2, nb_s, self._per(nb_s), solved)
+        # the matrix and Eq. 13's two source sums from one pass over the pairs (the
+        # fluid's; the PPE rows of solved walls take neither): the density is
+        # _density()'s, the divergence operators.divergence()'s to round-off
+        a, coupling, rows, div, density = ppe.assemble(
+            r_star, self.volume, st.is_wall, self.kc, cfg.eta**2, nb_s, self._per(nb_s),
+            solved, velocity=u_div)
+        if cfg.divergence == "corrected":
+            div = operators.divergence(r_star, u_div, self.volume, h, kernel=kernel,
+                                       neighbours=nb_s, targets=fluid, corrected=True)
+        ratio = density / st.density_ref
         b = ppe.source(cfg.rho, self.alpha, dt, ratio[rows], div[rows])
         if solve_walls:
             # the system is A P = -b (+ wall term): a solved wall's row holds -rhs.
