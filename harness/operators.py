@@ -762,8 +762,10 @@ def divergence_and_density(pos, velocity, volume, h, *, kernel="cubic", neighbou
                            targets=None):
     """(div u, sum_j V_j W_ij): :func:`divergence` (Eq. 4, plain) and
     :func:`interpolate` of f = 1 (Eq. 1, the summation density over rho), both at
-    ``targets`` (NaN elsewhere), from one pass over the pairs: the solver's PPE
-    source at r* needs both (40k particles, 2D: 3.2 ms against 2.65 + 3.1 ms)."""
+    ``targets`` (NaN elsewhere), from one pass over the pairs (40k particles, 2D: 3.2
+    ms against 2.65 + 3.1 ms).  The solver's PPE source at r* took both from here
+    until 2026-12-22; it now sums them in the PPE fill's pass
+    (:func:`harness.isph.ppe.assemble` with a velocity, the same pair terms)."""
     pos, vals, _, vol, h, kid, eta, nb, rows = _prepare(
         pos, velocity, volume, h, kernel, 0.0, neighbours, targets)
     if vals.shape[1] != pos.shape[1]:

@@ -289,11 +289,11 @@ def test_second_order_carry_stays_first_order_next_to_walls():
     first, second = (shifting.carry_velocity(pos, u_ext, dr, fluid, dx * dx, h,
                                              kernel="cubic", neighbours=nb, order=o)[:, 0]
                      for o in (1, 2))
-    near = shifting.near_walls(fluid, nb)
+    near = shifting.near_walls(fluid, nb, pos=pos, reach=support_radius("cubic", h))
     inner = fluid & ~near
     # the near-wall set is the first rows: within the two hops' reach of the walls
     assert near.any() and inner.any()
-    assert np.abs(pos[near, 1] - 0.5).min() > 0.5 - 2 * (2.6 + 0.2) * dx
+    assert np.abs(pos[near, 1] - 0.5).min() > 0.5 - 2 * 2.6 * dx
     assert np.array_equal(second[near], first[near])
     assert np.abs(second[inner] - exact[inner]).max() < 1e-12
     assert np.abs(first[inner] - exact[inner]).max() > 0.5 * (0.09 * dx) ** 2 * 0.5
@@ -322,6 +322,62 @@ def test_the_carry_band_next_to_walls_does_not_depend_on_the_lists_skin():
     edge = depth[wall].max()
     assert depth[bands[0.0]].max() < edge + 2 * support
     assert bands[0.0][fluid & (depth < edge + support)].all()
+
+
+def test_the_carry_band_is_two_support_hops_from_a_wall_across_a_periodic_wrap():
+    """A wall block at x < 0.1 in a periodic box: the fluid across the wrap (x near 1)
+    is in the band too, and the band is exactly the fluid within two hops of the
+    kernel support of a wall (scipy's periodic k-d tree as the reference), from a
+    list with a wide skin; without the minimum image the wrapped side drops out."""
+    from scipy.spatial import cKDTree
+
+    n = 20
+    dx = 1.0 / n
+    support = support_radius("cubic", 1.3 * dx)
+    pos, _ = particles.lattice(n, 2, pad=0)
+    pos = particles.perturb(pos, dx, 0.3, 4) % 1.0
+    wall = (pos[:, 0] < 0.1) & (np.abs(pos[:, 1] - 0.5) < 0.1)
+    fluid = ~wall
+    nb = find_neighbours(pos, support + 1.0 * dx, period=(1.0, 1.0))
+    band = shifting.near_walls(fluid, nb, pos=pos, reach=support)
+    tree = cKDTree(pos, boxsize=1.0)
+    mark = wall.copy()
+    for _ in range(2):
+        hits = tree.query_ball_point(pos[mark], support * (1 - 1e-12))
+        mark = mark.copy()
+        mark[np.unique(np.concatenate([np.asarray(h, dtype=int) for h in hits]))] = True
+    assert np.array_equal(band, mark & fluid)
+    assert band[pos[:, 0] > 0.85].any()                  # across the wrap
+    with pytest.raises(ValueError, match="both pos and reach"):
+        shifting.near_walls(fluid, nb, pos=pos)
+
+
+def test_the_second_order_carry_does_not_depend_on_the_lists_skin():
+    """The whole carry next to walls, on a disordered channel, from lists with no skin
+    and with a skin of 1 dx: the same velocities to round-off (the sums run in
+    another order).  Had the band counted list hops, the wider list's band would
+    leave more rows at first order, 0.5 dr . H . dr apart (about 1e-5 here)."""
+    pos, wall, dx = channel()
+    rng = np.random.default_rng(8)
+    fluid = ~wall
+    pos[fluid] += rng.uniform(-0.2, 0.2, (int(fluid.sum()), 2)) * dx
+    h = 1.3 * dx
+    support = support_radius("cubic", h)
+    vel = np.zeros_like(pos)
+    vel[fluid, 0] = pos[fluid, 1] * (1 - pos[fluid, 1])
+    ang = rng.uniform(0, 2 * np.pi, len(pos))
+    dr = np.where(fluid[:, None], 0.09 * dx * np.stack([np.cos(ang), np.sin(ang)], 1), 0.0)
+    carried = {}
+    for skin in (0.0, 1.0):
+        nb = find_neighbours(pos, support + skin * dx, period=(1.0, 0.0))
+        u_ext = np.empty_like(vel)
+        walls.ghost_velocity(pos, vel, wall, kernel_constants(0, h, 2), nb.indptr,
+                             nb.indices, nb.period, u_ext)
+        carried[skin] = shifting.carry_velocity(pos, u_ext, dr, fluid, dx * dx, h,
+                                                kernel="cubic", neighbours=nb, order=2)
+        by_hops = shifting.near_walls(fluid, nb)
+    assert np.abs(carried[1.0] - carried[0.0]).max() < 1e-13
+    assert by_hops.sum() > shifting.near_walls(fluid, nb, pos=pos, reach=support).sum()
 
 
 def test_shift_saturates_at_the_clip_when_its_diffusion_number_is_large():

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from harness.cases.taylor_green import TaylorGreenCase
-from harness.isph import Solver
+from harness.isph import FlowState, Solver
 from harness.neighbours import MIN_PERIOD_RADII, brute_force_pairs, find_neighbours
 
 
@@ -182,3 +182,57 @@ def test_a_developed_cavity_searches_once_per_step_where_a_fixed_skin_searched_t
     listed = _listed(solver._nb)
     needed = set(map(tuple, pairs.tolist())) | set(map(tuple, pairs[:, ::-1].tolist()))
     assert needed <= listed
+
+
+def test_the_end_of_step_check_measures_the_room_of_the_list_carried_not_the_next_skin():
+    """The next search's skin may be wider than that of the list a step carries; the
+    end-of-step check must measure moves against the carried list's half skin.  No
+    shifting (the room is the whole half skin), two steps with the 0.2 dx skin, then
+    the next skin forced to 0.4 dx and a particle kicked by 0.15 dx after the step:
+    beyond the carried r* list's room (0.1 dx), within the next skin's (0.2 dx).  The
+    step searches again, with the wider skin, and every pair within the support is
+    listed."""
+    solver = _solver(shift_a=0.0)
+    dx = solver.cfg.dx
+    solver.step()
+    solver.step()
+    assert solver.skin == pytest.approx(solver.cfg.skin * dx)
+    solver._next_skin = lambda move: 0.4 * dx
+
+    def constraint(pos, vel, fluid):
+        pos[3, 0] += 0.15 * dx
+        return 1
+
+    searched = []
+    search = solver._neighbours
+    solver._neighbours = lambda pos, timed=True: searched.append(pos.copy()) or search(pos)
+    solver.constraint = constraint
+    solver.step()
+    assert len(searched) == 2           # at r*, and again at the end after the kick
+    assert solver._nb.radius == pytest.approx(solver.support + 0.4 * dx)
+    needed = brute_force_pairs(solver.state.pos, solver.support, period=solver.per)
+    assert needed <= _listed(solver._nb)
+
+
+def test_a_skin_taken_over_from_another_configuration_is_held_within_this_ones_bounds():
+    """A state whose skin another configuration sized (wider than this one's cap, or
+    below its least skin) is searched with this configuration's bounds."""
+    solver = _solver()
+    least = solver.cfg.skin * solver.cfg.dx
+    solver.state.skin = 5.0 * least
+    assert solver.skin == pytest.approx(solver._skin_cap())
+    solver.state.skin = 0.1 * least
+    assert solver.skin == least
+    solver.state.skin = None
+    assert solver.skin == least
+
+
+def test_a_checkpoint_carries_the_next_searchs_skin(tmp_path):
+    """FlowState.save / load keep the sized skin (and None where none was sized)."""
+    solver = _solver()
+    solver.state.skin = 0.0123
+    solver.state.save(tmp_path / "a.npz")
+    assert FlowState.load(tmp_path / "a.npz").skin == 0.0123
+    solver.state.skin = None
+    solver.state.save(tmp_path / "b.npz")
+    assert FlowState.load(tmp_path / "b.npz").skin is None

@@ -283,7 +283,7 @@ def _fused_layout(dim, periodic, kernel="cubic"):
 @pytest.mark.parametrize("dim", [2, 3])
 @pytest.mark.parametrize("kernel", ["cubic", "wendland2"])
 def test_divergence_and_density_in_one_pass_equal_the_two_operators(dim, kernel, periodic):
-    """The solver's one pass at r* (divergence_and_density) gives Eq. 4's divergence and
+    """The one pass divergence_and_density gives Eq. 4's divergence and
     Eq. 1's sum of f = 1 as divergence() and interpolate() do, at the targets (to
     round-off: the fused loop may sum in another order), and NaN elsewhere; on
     disordered particles, where neither is trivial."""

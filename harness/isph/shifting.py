@@ -99,6 +99,8 @@ def near_walls(fluid, neighbours, levels=2, *, pos=None, reach=None):
     sees it through that gradient (channel, u = y (1 - y), n = 20: d2u/dy2 =
     +4.1 and -0.9 on the first two fluid rows instead of -2; -1.94 on the third).
     """
+    if (pos is None) != (reach is None):
+        raise ValueError("near_walls needs both pos and reach, or neither")
     mark = ~fluid
     for _ in range(levels):
         mark = mark | neighbours.touching(mark, pos, reach)

@@ -202,9 +202,11 @@ class Solver:
     @property
     def skin(self) -> float:
         """The skin of the next search (absolute): from ``skin`` dx up to
-        :meth:`_skin_cap`, sized by :meth:`_next_skin`; held by the state."""
+        :meth:`_skin_cap`, sized by :meth:`_next_skin`; held by the state (one
+        taken over from another configuration is held within this one's bounds)."""
+        least = self.cfg.skin * self.cfg.dx
         s = self.state.skin
-        return self.cfg.skin * self.cfg.dx if s is None else s
+        return least if s is None else min(max(s, least), self._skin_cap())
 
     def _neighbours(self, pos, timed=True):
         t0 = time.perf_counter()
@@ -277,8 +279,9 @@ class Solver:
         clip (:meth:`_room`; ``nb`` None: a list of ``skin`` dx).  Whatever moves
         particles after that (a constraint's reflection) is checked at the end of
         the step (:meth:`_list_holds`), before the record and the next step use the
-        list.  Results are the same up to the order of sums.  Sizes the next
-        search's skin from the move (:meth:`_next_skin`)."""
+        list.  Results are the same up to the order of sums.  Also sizes the next
+        search's skin from the move (:meth:`_next_skin`, into the state), so a stub
+        of this check in a test leaves the skin where it was."""
         move = self._largest_move(r_star, r_new)
         room = self._room(self.radius if nb is None else nb.radius)
         self.state.skin = self._next_skin(move)

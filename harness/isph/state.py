@@ -22,7 +22,9 @@ class FlowState:
     pressure: np.ndarray = None
     t: float = 0.0
     step: int = 0
-    #: reference summation density / rho per particle (measured at t = 0)
+    #: reference summation density / rho per particle (measured at t = 0; NaN at
+    #: walls since 2026-12-22, which have none: checkpoints from before hold finite
+    #: values there, which nothing reads)
     density_ref: np.ndarray = None
     series: dict = field(default_factory=dict)
     #: solver wall time spent on this run so far, over every resumed leg
@@ -54,8 +56,11 @@ class FlowState:
     grad_p: np.ndarray = None
     #: the skin (absolute) the solver's next neighbour search takes, sized from the
     #: last step's move (Solver._next_skin); None: the configured least skin.
-    #: Checkpointed so that a resumed run searches with the skin the uninterrupted
-    #: one would, and sums in the same order
+    #: Checkpointed so that a resumed run's searches take the skins the
+    #: uninterrupted run's take.  The resumed run's first step still searches at r_n
+    #: where the uninterrupted one reuses the list it carries, so the two agree to
+    #: round-off, and bit for bit only where the uninterrupted run searches there too
+    #: (a renumbering step, Solver.reorder)
     skin: float | None = None
 
     def __post_init__(self):
