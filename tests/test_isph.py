@@ -549,6 +549,33 @@ def test_checkpoint_resume_equals_uninterrupted_run(tmp_path):
                                                             rel=1e-10)
 
 
+def test_a_killed_run_resumes_bit_for_bit_from_any_checkpoint(tmp_path):
+    """A run that writes checkpoints every 10 steps, uninterrupted to step 27, against
+    the same run killed after step 10 or 20 and resumed: every array and series the
+    same bit for bit.  The checkpoints fall between renumberings (reorder_every = 100):
+    the run searches neighbours afresh after each checkpoint, as the resumed run must,
+    where it would otherwise reuse the list it carries (the two then agreed only to
+    round-off)."""
+    cfg = tg_config(24, amg_every=10)
+    whole = Solver(cfg, taylor_green_state(24), checkpoint=tmp_path / "whole.npz",
+                   checkpoint_every=10)
+    whole.run(27 * whole.dt)
+    for killed_at in (10, 20):
+        ck = tmp_path / f"ck{killed_at}.npz"
+        first = Solver(cfg, taylor_green_state(24), checkpoint=ck, checkpoint_every=10)
+        first.run(killed_at * first.dt)
+        del first
+        resumed = Solver.resume(cfg, taylor_green_state(24), ck, checkpoint_every=10)
+        assert resumed.state.step == killed_at
+        resumed.run(27 * resumed.dt)
+        a, b = whole.state, resumed.state
+        assert b.step == 27
+        for name in ("pos", "velocity", "pressure"):
+            assert np.array_equal(getattr(a, name), getattr(b, name)), name
+        for key in ("kinetic_energy", "max_div", "ppe_iterations", "shift_clipped"):
+            assert a.series[key] == b.series[key], key
+
+
 def _by_position(state):
     """The fluid particles' positions and velocities, sorted by position."""
     f = state.fluid

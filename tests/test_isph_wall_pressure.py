@@ -381,10 +381,10 @@ def test_a_run_with_solved_walls_resumes_with_its_wall_set_and_equals_the_uninte
     resume, it changed the matrix and the preconditioner, and the resumed run ended
     2e-9 off in pressure after 200 steps.  The checkpoint now carries the set (and the
     skin of the next neighbour search, which sets the order of every sum): the resumed
-    run is the uninterrupted one, bit for bit.  Bit for bit because the checkpoint's
-    step is a renumbering step (reorder_every = 100), after which the uninterrupted run
-    also searches afresh; at other steps it reuses the list it carries where the
-    resumed run searches at r_n, and the two agree to round-off (FlowState.skin)."""
+    run is the uninterrupted one, bit for bit (the uninterrupted run here writes no
+    checkpoint; its step 100 is a renumbering step, after which it searches afresh as
+    the resumed run does; see test_a_killed_run_resumes_bit_for_bit_from_any_checkpoint
+    for checkpoints between renumberings)."""
     from harness.cases.cavity import cavity_layout, reflect_into, wall_geometry
     from harness.isph import FlowState
 

@@ -593,6 +593,10 @@ class Solver:
                     and self.state.step % self.checkpoint_every == 0):
                 t0 = time.perf_counter()
                 self.state.save(self.checkpoint)
+                # the next step searches at r_n, as a run resumed from this checkpoint
+                # must (it has no list): so the two sum in the same order and a killed
+                # run resumes bit for bit, for one search per checkpoint
+                self._nb = self._nb_at = None
                 self.timers["checkpoint"] += time.perf_counter() - t0
             if callback is not None and callback(self):
                 break

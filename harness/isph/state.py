@@ -57,10 +57,8 @@ class FlowState:
     #: the skin (absolute) the solver's next neighbour search takes, sized from the
     #: last step's move (Solver._next_skin); None: the configured least skin.
     #: Checkpointed so that a resumed run's searches take the skins the
-    #: uninterrupted run's take.  The resumed run's first step still searches at r_n
-    #: where the uninterrupted one reuses the list it carries, so the two agree to
-    #: round-off, and bit for bit only where the uninterrupted run searches there too
-    #: (a renumbering step, Solver.reorder)
+    #: uninterrupted run's take; with the fresh search after every checkpoint
+    #: (Solver.run) a killed run resumes bit for bit
     skin: float | None = None
 
     def __post_init__(self):
