@@ -31,6 +31,7 @@ from numba import njit, prange
 
 from .. import operators
 from ..kernels import support_radius
+from .arrays import add_first_order_carry
 
 
 def shift_vectors(pos, velocity, fluid, volume, h, dt, a_coeff, max_shift, *, kernel,
@@ -119,7 +120,7 @@ def carry_velocity(pos, velocity_ext, dr, fluid, volume, h, *, kernel, neighbour
         grad_u = operators.gradient(pos, velocity_ext, volume, h, corrected=True,
                                     kernel=kernel, neighbours=neighbours, targets=fluid)
     out = velocity_ext.copy()
-    np.add(out, np.einsum("ncd,nd->nc", grad_u, dr), out=out, where=fluid[:, None])
+    add_first_order_carry(out, grad_u, dr, fluid)
     if order == 2:
         # every neighbour of these is fluid with only fluid neighbours, so the
         # gradients the Hessian differences are all wall-free

@@ -54,7 +54,7 @@ import numpy as np
 from .. import operators
 from ..kernels import kernel_constants, kernel_id, support_radius
 from ..neighbours import find_neighbours
-from . import mirror, ppe, shifting, walls
+from . import arrays, mirror, ppe, shifting, walls
 from .config import SolverConfig
 from .state import FlowState
 
@@ -243,18 +243,14 @@ class Solver:
 
     def _add_fluid(self, target, increment):
         """target[fluid] += increment[fluid], in place (rows of walls untouched)."""
-        np.add(target, increment, out=target, where=self._fluid_col)
+        arrays.add_where(target, increment, self.fluid)
 
     def _per(self, nb):
         return operators._per(nb, self.state.pos)
 
     def _largest_move(self, built, pos):
         """max_i |pos_i - built_i|, by the minimum image across a periodic wrap."""
-        moved = pos - built
-        for axis in np.flatnonzero(self.per > 0):
-            length = self.per[axis]
-            moved[:, axis] -= length * np.round(moved[:, axis] / length)
-        return math.sqrt(float(np.max(np.einsum("nd,nd->n", moved, moved), initial=0.0)))
+        return arrays.largest_move(built, pos, self.per)
 
     def _list_holds(self, built, pos, room):
         """Whether a neighbour list built at ``built`` still holds every pair within
@@ -558,10 +554,9 @@ class Solver:
 
     def _check(self):
         st, fluid = self.state, self.fluid
-        # the largest fluid |u|^2 is NaN or inf if any fluid velocity is
-        speed2 = float(np.max(np.einsum("nd,nd->n", st.velocity, st.velocity),
-                              where=fluid, initial=0.0))
-        if not (np.isfinite(speed2) and np.isfinite(st.pos).all()):
+        # the largest fluid |u|^2 is inf if any fluid velocity is not finite
+        speed2, finite = arrays.largest_speed2(st.velocity, st.pos, fluid)
+        if not (math.isfinite(speed2) and finite):
             raise SolverDiverged("NaN in the velocity or positions", st.step, st.t)
         vmax = math.sqrt(speed2)
         if vmax > 10.0 * self.cfg.u_ref:
