@@ -65,21 +65,26 @@ class Neighbours:
         return out
 
 
+@njit(cache=True, inline="always")
+def image_distance2(p, i, q, j, per):
+    """|p_i - q_j|^2, by the minimum image on the axes with per > 0."""
+    s = 0.0
+    for a in range(p.shape[1]):
+        x = p[i, a] - q[j, a]
+        if per[a] > 0.0:
+            x -= per[a] * np.rint(x / per[a])
+        s += x * x
+    return s
+
+
 @njit(cache=True)
 def _touching_within(pos, mask, indptr, indices, per, r2max, out):
-    d = pos.shape[1]
     for i in range(indptr.size - 1):
         for k in range(indptr[i], indptr[i + 1]):
             j = indices[k]
             if not mask[j]:
                 continue
-            r2 = 0.0
-            for a in range(d):
-                x = pos[j, a] - pos[i, a]
-                if per[a] > 0.0:
-                    x -= per[a] * np.round(x / per[a])
-                r2 += x * x
-            if r2 < r2max:
+            if image_distance2(pos, j, pos, i, per) < r2max:
                 out[i] = True
                 break
 

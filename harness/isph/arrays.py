@@ -9,8 +9,9 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
 from numba import njit
+
+from ..neighbours import image_distance2
 
 
 @njit(cache=True)
@@ -27,15 +28,9 @@ def add_where(target, increment, mask):
 @njit(cache=True)
 def largest_move(built, pos, per):
     """max_i |pos_i - built_i|, by the minimum image on the axes with per > 0."""
-    n, d = pos.shape
     largest = 0.0
-    for i in range(n):
-        s = 0.0
-        for a in range(d):
-            x = pos[i, a] - built[i, a]
-            if per[a] > 0.0:
-                x -= per[a] * np.rint(x / per[a])
-            s += x * x
+    for i in range(pos.shape[0]):
+        s = image_distance2(pos, i, built, i, per)
         if s > largest:
             largest = s
     return math.sqrt(largest)
