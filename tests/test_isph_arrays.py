@@ -74,3 +74,22 @@ def test_first_order_carry_is_the_einsum(data, k):
     got = base.copy()
     arrays.add_first_order_carry(got, grad, dr, mask)
     assert np.array_equal(got, expected)
+
+
+def test_wrap_is_numpys_mod_on_the_periodic_axes():
+    """Values inside, below 0, at and beyond the period, and -0.0 / tiny negatives
+    (np.mod(-1e-18, 1) rounds to 1.0): the same as np.mod bit for bit; open axes
+    untouched."""
+    rng = np.random.default_rng(4)
+    per = np.array([1.0, 0.0, 0.7])
+    pos = rng.uniform(-1.5, 2.5, (400, 3))
+    pos[:6, 0] = [-0.0, -1e-18, 1.0, 2.0, -1.0, 1.0 - 1e-17]
+    pos[6:9, 2] = [0.7, -0.7, 1.4 + 1e-16]
+    expected = pos.copy()
+    for a in (0, 2):
+        expected[:, a] = np.mod(expected[:, a], per[a])
+    got = pos.copy()
+    arrays.wrap(got, per)
+    assert np.array_equal(got, expected)
+    assert np.array_equal(np.signbit(got), np.signbit(expected))
+    assert np.array_equal(got[:, 1], pos[:, 1])

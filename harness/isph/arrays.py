@@ -37,6 +37,18 @@ def largest_move(built, pos, per):
 
 
 @njit(cache=True)
+def wrap(pos, per):
+    """pos[:, a] = np.mod(pos[:, a], per[a]) in place on the axes with per[a] > 0
+    (numba's float % follows Python's, which is NumPy's np.mod)."""
+    n, d = pos.shape
+    for a in range(d):
+        length = per[a]
+        if length > 0.0:
+            for i in range(n):
+                pos[i, a] = pos[i, a] % length
+
+
+@njit(cache=True)
 def largest_speed2(velocity, pos, mask):
     """(max |u_i|^2 over mask, or inf if a masked velocity is not finite; whether
     every position is finite)."""

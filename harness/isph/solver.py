@@ -226,9 +226,7 @@ class Solver:
 
     def _wrap(self, pos):
         if self.periodic:
-            for a in range(self.dim):
-                if self.per[a] > 0:
-                    pos[:, a] = np.mod(pos[:, a], self.per[a])
+            arrays.wrap(pos, self.per)
         return pos
 
     def _ghost(self, pos, vel, nb):
