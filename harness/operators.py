@@ -701,8 +701,8 @@ def gradient(pos, values, volume, h, *, corrected=True, kernel="cubic", eta=None
 def divergence_pair(pos, vals, vol, kc, i, j, per, three):
     """(V_j F(r) u_ij . r_ij, |r_ij|^2, V_j F(r)): Eq. 4's pair term (summed and
     negated, the divergence), the squared distance and :func:`pair_f`, from one
-    pass over the axes.  The one place the term is written: :func:`divergence`,
-    :func:`divergence_and_density`, and the source sums of the PPE assembly
+    pass over the axes.  The one place the term is written: :func:`divergence` and
+    the source sums of the PPE assembly
     (:func:`harness.isph.ppe.assemble`, which builds its matrix entry from the
     same f)."""
     x0 = -_sep(pos, i, j, 0, per)
@@ -736,45 +736,6 @@ def _divergence(pos, vals, vol, h, kid, eta2, indptr, indices, rows, per, out):
             j = indices[p]
             acc += _divergence_pair(pos, vals, vol, kc, i, j, per, three)[0]
         out[i, 0] = -acc
-
-
-@njit(parallel=True, cache=True, fastmath=True)
-def _divergence_density(pos, vals, vol, h, kid, eta2, indptr, indices, rows, per, out):
-    """Eq. 4's divergence into out[:, 0] and Eq. 1's sum of f = 1 into out[:, 1],
-    from one pass over the pairs: the pair terms of _divergence and _interpolate."""
-    d = pos.shape[1]
-    three = d == 3
-    kc = kernel_constants(kid, h, d)
-    for t in prange(rows.size):
-        i = rows[t]
-        acc = 0.0
-        dens = _kernel_weight(kc, vol[i], 0.0)
-        for p in range(indptr[i], indptr[i + 1]):
-            j = indices[p]
-            term, r = _divergence_pair(pos, vals, vol, kc, i, j, per, three)
-            acc += term
-            dens += _kernel_weight(kc, vol[j], r)
-        out[i, 0] = -acc
-        out[i, 1] = dens
-
-
-def divergence_and_density(pos, velocity, volume, h, *, kernel="cubic", neighbours=None,
-                           targets=None):
-    """(div u, sum_j V_j W_ij): :func:`divergence` (Eq. 4, plain) and
-    :func:`interpolate` of f = 1 (Eq. 1, the summation density over rho), both at
-    ``targets`` (NaN elsewhere), from one pass over the pairs (40k particles, 2D: 3.2
-    ms against 2.65 + 3.1 ms).  The solver's PPE source at r* took both from here
-    until 2026-12-22; it now sums them in the PPE fill's pass
-    (:func:`harness.isph.ppe.assemble` with a velocity, the same pair terms)."""
-    pos, vals, _, vol, h, kid, eta, nb, rows = _prepare(
-        pos, velocity, volume, h, kernel, 0.0, neighbours, targets)
-    if vals.shape[1] != pos.shape[1]:
-        raise ValueError("velocity must have one component per dimension")
-    out = np.zeros((pos.shape[0], 2))
-    _divergence_density(pos, vals, vol, h, kid, 0.0, nb.indptr, nb.indices, rows,
-                        _per(nb, pos), out)
-    out = _finish(out, rows, False)
-    return out[:, 0].copy(), out[:, 1].copy()
 
 
 def divergence(pos, velocity, volume, h, *, kernel="cubic", neighbours=None,

@@ -282,25 +282,35 @@ def _fused_layout(dim, periodic, kernel="cubic"):
 @pytest.mark.parametrize("periodic", [False, True])
 @pytest.mark.parametrize("dim", [2, 3])
 @pytest.mark.parametrize("kernel", ["cubic", "wendland2"])
-def test_divergence_and_density_in_one_pass_equal_the_two_operators(dim, kernel, periodic):
-    """The one pass divergence_and_density gives Eq. 4's divergence and
-    Eq. 1's sum of f = 1 as divergence() and interpolate() do, at the targets (to
-    round-off: the fused loop may sum in another order), and NaN elsewhere; on
-    disordered particles, where neither is trivial."""
+def test_the_ppe_assemblys_source_sums_equal_the_two_operators(dim, kernel, periodic):
+    """The PPE fill's one pass (harness.isph.ppe.assemble with a velocity) gives Eq. 4's
+    divergence and Eq. 1's sum of f = 1 as divergence() and interpolate() do, at the
+    fluid rows (the targets; the rest are taken as walls) to round-off (the fused loop
+    is compiled with other flags), and NaN elsewhere; on disordered particles, where
+    neither is trivial."""
+    from harness.isph import ppe
+    from harness.kernels import kernel_constants, kernel_id, support_radius
+    from harness.neighbours import find_neighbours
+
     pos, inside, dx, h, nb = _fused_layout(dim, periodic, kernel)
+    if nb is None:
+        nb = find_neighbours(pos, support_radius(kernel, h))
     rng = np.random.default_rng(3)
     u = rng.standard_normal((len(pos), dim))
     vol = dx**dim
-    div, dens = op.divergence_and_density(pos, u, vol, h, kernel=kernel, targets=inside,
-                                          neighbours=nb)
+    kc = kernel_constants(kernel_id(kernel), h, dim)
+    per = np.zeros(dim) if nb.period is None else nb.period
+    div, dens = ppe.assemble(pos, np.full(len(pos), vol), ~inside, kc, (0.01 * h) ** 2, nb,
+                             per, velocity=u)[3:]
     div_ref = op.divergence(pos, u, vol, h, kernel=kernel, targets=inside, neighbours=nb)
     dens_ref = op.interpolate(pos, np.ones(len(pos)), vol, h, kernel=kernel, neighbours=nb)
     assert np.abs(div[inside] - div_ref[inside]).max() <= 1e-13 * np.abs(div_ref[inside]).max()
     assert np.abs(dens[inside] - dens_ref[inside]).max() <= 1e-14
     assert np.abs(dens[inside] - 1.0).max() > 1e-3       # disorder: not the lattice's 1
     assert np.isnan(div[~inside]).all() and np.isnan(dens[~inside]).all()
-    with pytest.raises(ValueError, match="one component per dimension"):
-        op.divergence_and_density(pos, u[:, :1], vol, h, kernel=kernel)
+    with pytest.raises(ValueError, match="velocity"):
+        ppe.assemble(pos, np.full(len(pos), vol), ~inside, kc, (0.01 * h) ** 2, nb, per,
+                     velocity=u[:, :1])
 
 
 @pytest.mark.parametrize("periodic", [False, True])

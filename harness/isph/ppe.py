@@ -64,7 +64,8 @@ def _fill(pos, vol, is_wall, known, unknown, rows, kc, eta2, indptr, indices, pe
     """The rows of Eq. 14's matrix; with ``sums`` of one row per particle (else
     empty), also Eq. 13's two source sums at the fluid rows from the same pairs:
     Eq. 4's divergence of ``velocity`` into sums[i, 0] and Eq. 1's sum of f = 1 into
-    sums[i, 1] (the pair terms of :func:`harness.operators.divergence_and_density`)."""
+    sums[i, 1] (the pair terms of :func:`harness.operators.divergence` and
+    :func:`harness.operators.interpolate`)."""
     three = pos.shape[1] == 3
     with_sums = sums.shape[0] > 0
     for t in prange(rows.size):

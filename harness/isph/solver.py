@@ -53,7 +53,7 @@ import numpy as np
 
 from .. import operators
 from ..kernels import kernel_constants, kernel_id, support_radius
-from ..neighbours import find_neighbours
+from ..neighbours import MIN_PERIOD_RADII, find_neighbours
 from . import arrays, mirror, ppe, shifting, walls
 from .config import SolverConfig
 from .state import FlowState
@@ -204,9 +204,12 @@ class Solver:
         """The skin of the next search (absolute): from ``skin`` dx up to
         :meth:`_skin_cap`, sized by :meth:`_next_skin`; held by the state (one
         taken over from another configuration is held within this one's bounds)."""
-        least = self.cfg.skin * self.cfg.dx
         s = self.state.skin
-        return least if s is None else min(max(s, least), self._skin_cap())
+        return self._bounded_skin(self.cfg.skin * self.cfg.dx if s is None else s)
+
+    def _bounded_skin(self, skin):
+        """``skin`` held within [``skin`` dx, :meth:`_skin_cap`]."""
+        return min(max(skin, self.cfg.skin * self.cfg.dx), self._skin_cap())
 
     def _neighbours(self, pos, timed=True):
         t0 = time.perf_counter()
@@ -289,8 +292,6 @@ class Solver:
         loops' extra pairs cost about a second search, measured on the developed
         n = 200 cylinder flow), and within the periodic box's limit of
         :data:`~harness.neighbours.MIN_PERIOD_RADII` search radii."""
-        from ..neighbours import MIN_PERIOD_RADII
-
         cap = 2.0 * self.cfg.skin * self.cfg.dx
         if self.periodic:
             box = float(self.per[self.per > 0].min()) / MIN_PERIOD_RADII * (1 - 1e-9)
@@ -304,9 +305,9 @@ class Solver:
         the developed n = 200 cylinder cavity it reaches 0.024 dx against the
         default room of 0.01 dx, and two searches per step became one (a skin of
         about 0.25 dx)."""
-        need = 2.0 * (self.SKIN_MARGIN * move
-                      + (self.cfg.shift_clip() if self.cfg.shifting else 0.0))
-        return min(max(need, self.cfg.skin * self.cfg.dx), self._skin_cap())
+        return self._bounded_skin(2.0 * (self.SKIN_MARGIN * move
+                                         + (self.cfg.shift_clip() if self.cfg.shifting
+                                            else 0.0)))
 
     def _wall_pressure(self, pos, pressure, nb, g):
         walls.wall_pressure(pos, pressure, self.state.is_wall, self.cfg.rho, g,
