@@ -43,6 +43,20 @@ class Neighbours:
     period: np.ndarray | None = None
 
     @property
+    def loop_indptr(self) -> np.ndarray:
+        """``indptr`` viewed as unsigned, for the compiled pair loops: numba tests
+        every signed index for a negative value to wrap around, unsigned ones it
+        does not.  With these views VISC-01's loop at 40k particles took 4.6-4.8
+        instead of 5.5-5.8 ms, VISC-04's 6.2-6.5 instead of 6.8-6.9 ms, results the
+        same bit for bit (2026-12-25)."""
+        return _unsigned(self.indptr)
+
+    @property
+    def loop_indices(self) -> np.ndarray:
+        """``indices`` viewed as unsigned (see :attr:`loop_indptr`)."""
+        return _unsigned(self.indices)
+
+    @property
     def n_pairs(self) -> int:
         """Number of directed pairs (i, j), i != j."""
         return int(self.indptr[-1])
@@ -61,8 +75,14 @@ class Neighbours:
         per = np.zeros(pos.shape[1]) if self.period is None else \
             np.ascontiguousarray(self.period, dtype=np.float64)
         out = np.zeros(self.indptr.size - 1, dtype=np.bool_)
-        _touching_within(pos, mask, self.indptr, self.indices, per, float(within)**2, out)
+        _touching_within(pos, mask, self.loop_indptr, self.loop_indices, per, float(within)**2, out)
         return out
+
+
+def _unsigned(index):
+    """The integer array ``index`` viewed as the unsigned type of its width (its
+    entries are never negative)."""
+    return index.view(np.dtype(f"u{index.dtype.itemsize}"))
 
 
 @njit(cache=True, inline="always")

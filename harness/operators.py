@@ -589,7 +589,7 @@ def laplacian(model, pos, values, volume, h, *, kernel="cubic", eta=None,
     pos, vals, scalar, vol, h, kid, eta, nb, rows = _prepare(
         pos, values, volume, h, kernel, eta, neighbours, targets)
     out = np.zeros_like(vals)
-    m.loop(pos, vals, vol, h, kid, eta * eta, nb.indptr, nb.indices, rows, _per(nb, pos), out)
+    m.loop(pos, vals, vol, h, kid, eta * eta, nb.loop_indptr, nb.loop_indices, rows, _per(nb, pos), out)
     return _finish(out, rows, scalar)
 
 
@@ -692,7 +692,7 @@ def gradient(pos, values, volume, h, *, corrected=True, kernel="cubic", eta=None
         pos, values, volume, h, kernel, eta, neighbours, targets)
     out = np.zeros((pos.shape[0], vals.shape[1], pos.shape[1]))
     loop = _gradient_corrected if corrected else _gradient_plain
-    loop(pos, vals, vol, h, kid, eta * eta, nb.indptr, nb.indices, rows, _per(nb, pos), out)
+    loop(pos, vals, vol, h, kid, eta * eta, nb.loop_indptr, nb.loop_indices, rows, _per(nb, pos), out)
     out = _finish(out, rows, False)
     return out[:, 0, :] if scalar else out
 
@@ -759,7 +759,7 @@ def divergence(pos, velocity, volume, h, *, kernel="cubic", neighbours=None,
     if vals.shape[1] != pos.shape[1]:
         raise ValueError("velocity must have one component per dimension")
     out = np.zeros((pos.shape[0], 1))
-    _divergence(pos, vals, vol, h, kid, 0.0, nb.indptr, nb.indices, rows, _per(nb, pos), out)
+    _divergence(pos, vals, vol, h, kid, 0.0, nb.loop_indptr, nb.loop_indices, rows, _per(nb, pos), out)
     return _finish(out, rows, True)
 
 
@@ -790,7 +790,7 @@ def pressure_gradient(pos, pressure, volume, h, *, kernel="cubic", neighbours=No
         pos, pressure, volume, h, kernel, 0.0, neighbours, targets)
     out = np.zeros((pos.shape[0], pos.shape[1]))
     _pressure_gradient(pos, vals, vol, h, kid, 0.0,
-        nb.indptr, nb.indices, rows, _per(nb, pos), out)
+        nb.loop_indptr, nb.loop_indices, rows, _per(nb, pos), out)
     return _finish(out, rows, False)
 
 
@@ -805,7 +805,7 @@ def gradient_and_concentration_gradient(pos, values, volume, h, *, kernel="cubic
         pos, values, volume, h, kernel, eta, neighbours, targets)
     out = np.zeros((pos.shape[0], vals.shape[1], pos.shape[1]))
     grad_c = np.zeros((pos.shape[0], pos.shape[1]))
-    _gradient_corrected_gc(pos, vals, vol, h, kid, eta * eta, nb.indptr, nb.indices, rows,
+    _gradient_corrected_gc(pos, vals, vol, h, kid, eta * eta, nb.loop_indptr, nb.loop_indices, rows,
                            _per(nb, pos), out, grad_c, True)
     out = _finish(out, rows, False)
     return (out[:, 0, :] if scalar else out), _finish(grad_c, rows, False)
@@ -856,7 +856,7 @@ def interpolate(pos, values, volume, h, *, kernel="cubic", neighbours=None,
     pos, vals, scalar, vol, h, kid, eta, nb, rows = _prepare(
         pos, values, volume, h, kernel, 0.0, neighbours, targets)
     out = np.zeros_like(vals)
-    _interpolate(pos, vals, vol, h, kid, 0.0, nb.indptr, nb.indices, rows, _per(nb, pos), out)
+    _interpolate(pos, vals, vol, h, kid, 0.0, nb.loop_indptr, nb.loop_indices, rows, _per(nb, pos), out)
     return _finish(out, rows, scalar)
 
 
@@ -870,7 +870,7 @@ def moment_trace(pos, volume, h, *, kernel="cubic", eta=None, neighbours=None,
     pos, _, _, vol, h, kid, eta, nb, rows = _prepare(
         pos, np.zeros(len(pos)), volume, h, kernel, eta, neighbours, targets)
     out = np.zeros((pos.shape[0], 1))
-    _moment_trace(pos, vol, h, kid, eta * eta, nb.indptr, nb.indices, rows, _per(nb, pos), out)
+    _moment_trace(pos, vol, h, kid, eta * eta, nb.loop_indptr, nb.loop_indices, rows, _per(nb, pos), out)
     return _finish(out, rows, True)
 
 

@@ -127,3 +127,26 @@ def test_periodic_wraps_coordinates_outside_the_box():
 def test_periodic_box_too_small_is_an_error():
     with pytest.raises(ValueError, match="shorter than 2.5"):
         find_neighbours(np.zeros((4, 2)), 0.5, period=(1.0, 0.0))
+
+
+def test_the_pair_loops_unsigned_views_hold_the_same_pairs_and_operators_agree():
+    """Neighbours.loop_indptr / loop_indices are the lists viewed as unsigned (no
+    copy), of the width each array has, and an operator given a Neighbours whose
+    arrays are int64 (so their views are uint64) agrees bit for bit with the
+    search's own int32 lists."""
+    from harness import operators
+    from harness.neighbours import Neighbours
+
+    rng = np.random.default_rng(4)
+    pos = rng.random((500, 2))
+    nb = find_neighbours(pos, 0.1)
+    for signed, view in ((nb.indptr, nb.loop_indptr), (nb.indices, nb.loop_indices)):
+        assert view.dtype.kind == "u" and view.dtype.itemsize == signed.dtype.itemsize
+        assert np.shares_memory(view, signed) and np.array_equal(view, signed)
+    wide = Neighbours(nb.indptr.copy(), nb.indices.astype(np.int64), nb.radius, nb.period)
+    assert wide.loop_indices.dtype == np.uint64
+    vals = np.sin(3.0 * pos)
+    for model in ("VISC-01", "VISC-04"):
+        a = operators.laplacian(model, pos, vals, 1e-3, 0.04, neighbours=nb)
+        b = operators.laplacian(model, pos, vals, 1e-3, 0.04, neighbours=wide)
+        assert np.array_equal(a, b)

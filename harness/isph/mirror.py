@@ -211,8 +211,8 @@ def mls_at(pos, values, fluid, points, volume, h, kc, kernel="cubic", period=Non
     vals = np.ascontiguousarray(np.asarray(values, dtype=float).reshape(n, -1))
     allpos, vol, nb, per = with_points(pos, points, volume, h, kernel, period)
     out = np.empty((len(points), vals.shape[1]))
-    _mls_linear(allpos, vals, np.asarray(fluid, dtype=bool), vol, kc, n, nb.indptr,
-                nb.indices, per, out)
+    _mls_linear(allpos, vals, np.asarray(fluid, dtype=bool), vol, kc, n, nb.loop_indptr,
+                nb.loop_indices, per, out)
     return out
 
 

@@ -140,7 +140,7 @@ def wall_rows(pos, vol, is_wall, rho, gvec, kc, eta2, nb, per):
     n = len(pos)
     weight, rhs = np.empty(n), np.empty(n)
     _wall_rows(pos, vol, is_wall, float(rho), np.ascontiguousarray(gvec, dtype=float), kc,
-               eta2, nb.indptr, nb.indices, per, weight, rhs)
+               eta2, nb.loop_indptr, nb.loop_indices, per, weight, rhs)
     return is_wall & (weight > 0.0), rhs
 
 
@@ -173,7 +173,7 @@ def assemble(pos, vol, is_wall, kc, eta2, nb, per, solved=None, velocity=None):
     unknown[rows] = np.arange(rows.size)
     counts = np.empty(rows.size, dtype=np.int64)
     wall_counts = np.empty(rows.size, dtype=np.int64)
-    _count(is_wall, known, rows, nb.indptr, nb.indices, counts, wall_counts)
+    _count(is_wall, known, rows, nb.loop_indptr, nb.loop_indices, counts, wall_counts)
     rowptr = np.zeros(rows.size + 1, dtype=np.int64)
     np.cumsum(counts, out=rowptr[1:])
     wall_rowptr = np.zeros(rows.size + 1, dtype=np.int64)
@@ -193,7 +193,7 @@ def assemble(pos, vol, is_wall, kc, eta2, nb, per, solved=None, velocity=None):
         if vel.shape != pos.shape:
             raise ValueError(f"velocity must have the shape of pos {pos.shape}, got {vel.shape}")
         sums = np.full((len(pos), 2), np.nan)
-    _fill(pos, vol, is_wall, known, unknown, rows, kc, eta2, nb.indptr, nb.indices, per,
+    _fill(pos, vol, is_wall, known, unknown, rows, kc, eta2, nb.loop_indptr, nb.loop_indices, per,
           rowptr, data, cols, wall_rowptr, wall_data, wall_cols, vel, sums)
     if solved is not None:
         diag = data[rowptr[:-1]]

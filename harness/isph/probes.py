@@ -63,6 +63,6 @@ def shepard(pos, values, use, points, volume, h, kernel="cubic", period=None):
     allpos, vol, nb, per = with_points(pos, points, volume, h, kernel, period)
     out = np.empty((len(points), vals.shape[1]))
     kc = kernel_constants(kernel_id(kernel), h, pos.shape[1])
-    _shepard(allpos, vals, np.asarray(use, dtype=bool), vol, kc, n, nb.indptr, nb.indices,
+    _shepard(allpos, vals, np.asarray(use, dtype=bool), vol, kc, n, nb.loop_indptr, nb.loop_indices,
              per, out)
     return out[:, 0] if scalar else out

@@ -238,7 +238,7 @@ class Solver:
                                          self.volume, self.h, self.kc, self.cfg.kernel,
                                          self.per if self.periodic else None)
         out = np.empty_like(vel)
-        walls.ghost_velocity(pos, vel, self.state.is_wall, self.kc, nb.indptr, nb.indices,
+        walls.ghost_velocity(pos, vel, self.state.is_wall, self.kc, nb.loop_indptr, nb.loop_indices,
                              self._per(nb), out)
         return out
 
@@ -311,7 +311,7 @@ class Solver:
 
     def _wall_pressure(self, pos, pressure, nb, g):
         walls.wall_pressure(pos, pressure, self.state.is_wall, self.cfg.rho, g,
-                            self.kc, nb.indptr, nb.indices, self._per(nb))
+                            self.kc, nb.loop_indptr, nb.loop_indices, self._per(nb))
 
     # ------------------------------------------------------------ the step
     def step(self):
