@@ -36,7 +36,8 @@ from numba import njit, prange
 from scipy.sparse.linalg import LinearOperator, cg
 
 from ..operators import _kernel_weight, _r2, divergence_pair, pair_f, pair_weight, regularised
-from .jacobi_cg import jacobi_cg
+from .multigrid import Hierarchy
+from .pcg import amg_cg, jacobi_cg
 from .walls import wall_fluid_pair
 
 
@@ -239,7 +240,7 @@ def source_printed(rho, alpha, dt, density_ratio, div_u):
 #: Ruge-Stueben: 2.4 / 4.6 ms at 400 unknowns, 4.5 / 4.9 at 900, 7.8 / 7.9 at
 #: 1600, 20 / 13 at 3600, 42 / 22 at 6400 (smoothed aggregation, the earlier
 #: choice, lost to Jacobi up to about 8000).  Those Jacobi times are scipy's cg;
-#: the compiled loop (:mod:`.jacobi_cg`, since 2026-12-19) is faster, so the
+#: the compiled loop (:func:`.pcg.jacobi_cg`, since 2026-12-19) is faster, so the
 #: crossover may now lie higher: not re-measured, and kept at 2000 so that the
 #: AMG-solved systems of the committed records stay on the AMG path.
 AMG_MIN = 2000
@@ -261,9 +262,10 @@ AMG_METHODS = ("ruge_stuben_direct", "ruge_stuben", "smoothed_aggregation")
 
 #: how a hierarchy is applied as the CG preconditioner: "forward_backward", one
 #: forward Gauss-Seidel sweep before the coarse-grid correction and one backward
-#: after (:class:`.multigrid.VCycle`; since 2026-12-17 its finest level smooths with
+#: after (:mod:`.multigrid`; since 2026-12-17 its finest level smooths with
 #: the matrix being solved, not the one the hierarchy was built from, between
-#: rebuilds); "pyamg_symmetric", pyamg's own
+#: rebuilds; since 2026-12-25 the cycle and CG are compiled, :mod:`.pcg`);
+#: "pyamg_symmetric", pyamg's own
 #: ``aspreconditioner`` with a symmetric sweep on each side, the cycle of every
 #: record before 2026-12-15.  Measured on 24 systems captured from the dx = 0.005
 #: cylinder campaign (docs/speed.md).
@@ -278,14 +280,6 @@ def _amg_hierarchy(a, method):
     if method == "ruge_stuben":
         return pyamg.ruge_stuben_solver(a)
     return pyamg.smoothed_aggregation_solver(a, symmetry="symmetric")
-
-
-def _preconditioner(ml, cycle, a):
-    if cycle == "pyamg_symmetric":
-        return ml.aspreconditioner(cycle="V")
-    from .multigrid import VCycle
-
-    return VCycle(ml, fine=a)
 
 
 def _off_null(precond, null):
@@ -323,8 +317,9 @@ def compatible_system(a, rhs, null, absorb=None):
 class PressureSolver:
     """CG preconditioned by one V-cycle of a pyamg hierarchy (``amg``: one of
     :data:`AMG_METHODS`, rebuilt every few steps; ``cycle``: one of
-    :data:`PPE_CYCLES`), or by the diagonal (Jacobi, compiled:
-    :mod:`.jacobi_cg`) below AMG_MIN unknowns."""
+    :data:`PPE_CYCLES`; "forward_backward" compiled, :func:`.pcg.amg_cg`), or by
+    the diagonal (Jacobi, compiled: :func:`.pcg.jacobi_cg`) below AMG_MIN
+    unknowns."""
 
     def __init__(self, rtol=1e-8, maxiter=2000, rebuild_every=10, amg="ruge_stuben_direct",
                  cycle="forward_backward"):
@@ -345,6 +340,7 @@ class PressureSolver:
     def reset(self):
         """Forget the hierarchy: the next solve builds one (after a renumbering)."""
         self._ml = None
+        self._hierarchy = None
         self._size = None
 
     def solve(self, a, rhs, x0, step, singular=False, same_matrix=False, absorb=None):
@@ -363,7 +359,8 @@ class PressureSolver:
         share of the fluid's incompatible source there set such a wall's pressure
         to 1.7e3 in a cavity whose pressures lie within +-1.5 (n = 50, step 7)."""
         self.last_reason = ""
-        empty = int((a.diagonal() <= 0).sum())
+        diagonal = a.diagonal()
+        empty = int((diagonal <= 0).sum())
         if empty:
             # a fluid particle that lost every neighbour: the system is singular
             self.last_iterations, self.last_residual = 0, float("nan")
@@ -376,11 +373,14 @@ class PressureSolver:
             null = np.ones(a.shape[0], dtype=bool)
         if null is not None:
             a, rhs = compatible_system(a, rhs, null, absorb)
+            diagonal = a.diagonal()
         small = a.shape[0] < AMG_MIN
         if not small and (self._ml is None or self._size != a.shape[0]
                           or (step % self.rebuild_every == 0 and not same_matrix)):
             self._ml = _amg_hierarchy(a, self.amg)
             self._size = a.shape[0]
+            self._hierarchy = (Hierarchy(self._ml) if self.cycle == "forward_backward"
+                               else None)
         norm_b = np.linalg.norm(rhs)
         if norm_b == 0.0:
             self.last_iterations, self.last_residual = 0, 0.0
@@ -389,8 +389,12 @@ class PressureSolver:
             def krylov(b, x_start, rtol, atol, null):
                 return jacobi_cg(a, b, x_start, rtol=rtol, atol=atol,
                                  maxiter=self.maxiter, null=null)
-        else:
-            precond = _preconditioner(self._ml, self.cycle, a)
+        elif self._hierarchy is not None:
+            def krylov(b, x_start, rtol, atol, null):
+                return amg_cg(a, b, self._hierarchy, x_start, rtol=rtol, atol=atol,
+                              maxiter=self.maxiter, null=null, diagonal=diagonal)
+        else:                                  # "pyamg_symmetric"
+            precond = self._ml.aspreconditioner(cycle="V")
 
             def krylov(b, x_start, rtol, atol, null):
                 iters = [0]

@@ -1,4 +1,4 @@
-"""The compiled Jacobi CG (harness.isph.jacobi_cg) is scipy's cg with the diagonal
+"""The compiled Jacobi CG (harness.isph.pcg.jacobi_cg) is scipy's cg with the diagonal
 preconditioner, to round-off, on the PPE systems the solver hands over below
 AMG_MIN unknowns: wall-bounded (non-singular) and with the walls solved in the
 PPE (a null vector on part of the rows)."""
@@ -10,7 +10,7 @@ from scipy.sparse.linalg import cg
 from harness.cases.cavity import CavityCase, cavity_layout
 from harness.cases.isph_common import config_for, initial_state
 from harness.isph import Solver, ppe
-from harness.isph.jacobi_cg import jacobi_cg
+from harness.isph.pcg import jacobi_cg
 from conftest import last_ppe_system
 
 
@@ -140,3 +140,101 @@ def test_a_periodic_run_below_amg_min_solves_every_step_to_the_tolerance(n, ppe_
     r = TaylorGreenCase(model="VISC-03", n=n, t_end=0.05).run()
     assert n * n < ppe.AMG_MIN and len(ppe_solves) >= r["steps"] and min(ppe_solves) > 0
     assert r["ppe_residual_max"] <= 1e-7
+
+
+def _scipy_amg(a, b, ml, x0, rtol, atol, null=None, maxiter=None):
+    """scipy's cg with the same V-cycle as a LinearOperator (multigrid.VCycle, itself
+    checked against pyamg's own cycle in tests/test_isph.py)."""
+    from harness.isph.multigrid import VCycle
+
+    m = VCycle(ml, fine=a)
+    if null is not None:
+        m = ppe._off_null(m, null)
+    count = [0]
+    x, info = cg(a, b, x0=x0, rtol=rtol, atol=atol, M=m, maxiter=maxiter,
+                 callback=lambda _: count.__setitem__(0, count[0] + 1))
+    return x, info, count[0]
+
+
+def test_amg_cg_is_scipys_cg_with_the_v_cycle_on_a_cavity_ppe_above_amg_min():
+    """The compiled CG with one V-cycle per iteration (amg_cg, PressureSolver's path
+    above AMG_MIN) against scipy's cg with the same cycle: the same iteration count
+    and the same solution to round-off, from the solver's warm start; the
+    hierarchy is an older matrix's (5 steps earlier), as between rebuilds."""
+    import pyamg
+
+    from harness.isph.multigrid import Hierarchy
+    from harness.isph.pcg import amg_cg
+
+    pos, vel, wall = cavity_layout(50)
+    s = Solver(config_for(CavityCase(model="VISC-01", n=50, re=100.0), nu=0.01, u_ref=1.0),
+               initial_state(pos, vel, wall), series_every=10**9)
+    old = last_ppe_system(s, 5)["a"]
+    c = last_ppe_system(s, 5)
+    a, rhs, x0 = c["a"], c["rhs"], c["x0"]
+    assert a.shape[0] > ppe.AMG_MIN and c["singular"] is False and x0.any()
+    ml = pyamg.ruge_stuben_solver(old, interpolation="direct")
+    ours, info, its = amg_cg(a, rhs, Hierarchy(ml), x0, rtol=1e-10)
+    ref, ref_info, ref_its = _scipy_amg(a, rhs, ml, x0, 1e-10, 0.0)
+    assert info == ref_info == 0 and its == ref_its and its >= 4
+    assert np.abs(ours - ref).max() <= 1e-11 * np.abs(ref).max()
+    assert np.linalg.norm(rhs - a @ ours) <= 1e-10 * np.linalg.norm(rhs)
+    with pytest.raises(ValueError, match="does not match the hierarchy"):
+        amg_cg(a[:-1, :-1], rhs[:-1], Hierarchy(ml))
+
+
+def test_amg_cg_projects_off_a_null_vector_as_scipys_cg_does():
+    """Taylor-Green 50^2 (periodic: A 1 = 0), the shifted compatible system the
+    solver builds: the compiled loop with null = all rows against scipy's cg with the
+    projected V-cycle, iterate by iterate for the first few, and to the tolerance."""
+    import pyamg
+
+    from harness.cases.taylor_green import TaylorGreenCase
+    from harness.isph.multigrid import Hierarchy
+    from harness.isph.pcg import amg_cg
+
+    case = TaylorGreenCase(model="VISC-03", n=50, t_end=0.05)
+    cfg = case.config()
+    s = Solver(cfg, case.initial_flow(cfg), series_every=10**9)
+    c = last_ppe_system(s, 3)
+    assert c["singular"] is True and c["a"].shape[0] > ppe.AMG_MIN
+    null = np.ones(c["a"].shape[0], dtype=bool)
+    a, b = ppe.compatible_system(c["a"], c["rhs"], null)
+    ml = pyamg.ruge_stuben_solver(a, interpolation="direct")
+    for k in (1, 3):
+        ours, info, its = amg_cg(a, b, Hierarchy(ml), rtol=1e-14, maxiter=k, null=null)
+        ref, ref_info, ref_its = _scipy_amg(a, b, ml, None, 1e-14, 0.0, null, maxiter=k)
+        assert its == ref_its == k and info == ref_info == k
+        assert np.abs(ours - ref).max() <= 1e-11 * np.abs(ref).max()
+    ours, info, its = amg_cg(a, b, Hierarchy(ml), rtol=1e-8, null=null)
+    ref, ref_info, ref_its = _scipy_amg(a, b, ml, None, 1e-8, 0.0, null)
+    assert info == ref_info == 0 and abs(its - ref_its) <= 1
+    assert np.abs(ours - ref).max() <= 1e-6 * np.abs(ref).max()
+
+
+def test_the_parallel_sparse_product_equals_the_serial_one_and_scipys():
+    """Above PARALLEL_ROWS rows the V-cycle's and CG's products run on numba's threads,
+    one row per thread: the same sums in the same order as the serial loop (bit for
+    bit), and scipy's to round-off; a 2D Laplacian of 100^2 rows."""
+    import numba
+
+    from harness.isph import multigrid
+
+    n = 100
+    t = sp.diags([-1.0, 2.0, -1.0], [-1, 0, 1], shape=(n, n))
+    a = (sp.kron(t, sp.identity(n)) + sp.kron(sp.identity(n), t)).tocsr()
+    a.data *= np.random.default_rng(2).uniform(0.5, 1.5, a.nnz)
+    assert a.shape[0] >= multigrid.PARALLEL_ROWS
+    v = np.random.default_rng(3).standard_normal(n * n)
+    arrays = multigrid.csr_arrays(a)
+    assert arrays[0].dtype == arrays[1].dtype == np.uint32
+    serial, parallel = np.empty(n * n), np.empty(n * n)
+    multigrid._product_serial(*arrays, v, serial)
+    old = numba.get_num_threads()
+    numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
+    try:
+        multigrid.product(*arrays, v, parallel)
+    finally:
+        numba.set_num_threads(old)
+    assert np.array_equal(serial, parallel)
+    assert np.abs(serial - a @ v).max() <= 1e-14 * np.abs(a @ v).max()
