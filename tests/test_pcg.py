@@ -22,16 +22,21 @@ def _cavity_system(wall_pressure, n=20, steps=20):
     return last_ppe_system(s, steps)
 
 
-def _scipy_jacobi(a, b, x0, rtol, atol, null=None, maxiter=None):
-    """scipy's cg with the preconditioner the solver used before the compiled loop
-    (the diagonal, projected off the null vector where there is one)."""
-    m = sp.diags(1.0 / a.diagonal())
+def _scipy_cg(a, b, m, x0, rtol, atol, null, maxiter):
+    """scipy's cg with the preconditioner m, projected off the null vector where
+    there is one: (x, info, iterations)."""
     if null is not None:
         m = ppe._off_null(m, null)
     count = [0]
     x, info = cg(a, b, x0=x0, rtol=rtol, atol=atol, M=m, maxiter=maxiter,
                  callback=lambda _: count.__setitem__(0, count[0] + 1))
     return x, info, count[0]
+
+
+def _scipy_jacobi(a, b, x0, rtol, atol, null=None, maxiter=None):
+    """scipy's cg with the preconditioner the solver used before the compiled loop
+    (the diagonal)."""
+    return _scipy_cg(a, b, sp.diags(1.0 / a.diagonal()), x0, rtol, atol, null, maxiter)
 
 
 def test_equals_scipy_cg_on_a_wall_bounded_cavity_ppe():
@@ -147,13 +152,7 @@ def _scipy_amg(a, b, ml, x0, rtol, atol, null=None, maxiter=None):
     checked against pyamg's own cycle in tests/test_isph.py)."""
     from harness.isph.multigrid import VCycle
 
-    m = VCycle(ml, fine=a)
-    if null is not None:
-        m = ppe._off_null(m, null)
-    count = [0]
-    x, info = cg(a, b, x0=x0, rtol=rtol, atol=atol, M=m, maxiter=maxiter,
-                 callback=lambda _: count.__setitem__(0, count[0] + 1))
-    return x, info, count[0]
+    return _scipy_cg(a, b, VCycle(ml, fine=a), x0, rtol, atol, null, maxiter)
 
 
 def test_amg_cg_is_scipys_cg_with_the_v_cycle_on_a_cavity_ppe_above_amg_min():

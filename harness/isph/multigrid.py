@@ -85,22 +85,24 @@ def csr_arrays(a):
         np.ascontiguousarray(a.data, dtype=np.float64)
 
 
+@njit(cache=True, inline="always")
+def _row_product(indptr, indices, data, v, i):
+    s = 0.0
+    for k in range(indptr[i], indptr[i + 1]):
+        s += data[k] * v[indices[k]]
+    return s
+
+
 @njit(cache=True)
 def _product_serial(indptr, indices, data, v, out):
     for i in range(out.size):
-        s = 0.0
-        for k in range(indptr[i], indptr[i + 1]):
-            s += data[k] * v[indices[k]]
-        out[i] = s
+        out[i] = _row_product(indptr, indices, data, v, i)
 
 
 @njit(cache=True, parallel=True)
 def _product_parallel(indptr, indices, data, v, out):
     for i in prange(out.size):
-        s = 0.0
-        for k in range(indptr[i], indptr[i + 1]):
-            s += data[k] * v[indices[k]]
-        out[i] = s
+        out[i] = _row_product(indptr, indices, data, v, i)
 
 
 @njit(cache=True)
