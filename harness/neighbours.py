@@ -272,7 +272,7 @@ def _scan_periodic(spos, rank, rows, cid, start, order, nc, reach, per, r2max, o
 @njit(parallel=True, cache=True)
 def _compact(rows, offset, buf, indptr, indices):
     """Each row's neighbours from ``buf[offset[t]:]`` into ``indices``; ``offset``
-    and ``indptr`` unsigned (see :attr:`Neighbours.loop_indptr`: 1.0 against 2.4 ms
+    and ``indptr`` unsigned (see :attr:`Neighbours.loop_indptr`: 0.15 against 2.4 ms
     at 45k particles)."""
     for t in prange(rows.size):
         i = rows[t]

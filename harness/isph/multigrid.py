@@ -53,6 +53,8 @@ definite and the second positive semi-definite (tests).
 """
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 import scipy.linalg
 from numba import njit, prange, types
@@ -162,6 +164,22 @@ def v_cycle(f_ptr, f_idx, f_val, f_inv, levels, b, z):
     z[:] = sol[0]
 
 
+def _empty_lists():
+    """A :class:`Hierarchy`'s typed lists, empty: the level matrices (indptr,
+    indices, data, inverse diagonal), the restrictions and the prolongations
+    (indptr, indices, data each), the work vectors (rhs, solution, residual)."""
+    kinds = (_INDEX, _INDEX, _VALUES, _VALUES) + (_INDEX, _INDEX, _VALUES) * 2 + (_VALUES,) * 3
+    return [List.empty_list(t) for t in kinds]
+
+
+@functools.cache
+def no_levels():
+    """The ``levels`` tuple of no hierarchy (no transfer operators), typed as a
+    :class:`Hierarchy`'s: :mod:`.pcg` passes it for the Jacobi preconditioner, so
+    that one compiled CG serves both."""
+    return (*_empty_lists(), np.zeros((0, 0)))
+
+
 class Hierarchy:
     """A pyamg ``MultilevelSolver``'s levels as arrays for :func:`v_cycle`: the
     matrices (below the finest), restrictions, prolongations and inverse
@@ -173,24 +191,25 @@ class Hierarchy:
         if len(lv) < 2:
             raise ValueError("the hierarchy has a single level; the V-cycle needs two")
         self.size = lv[0].A.shape[0]
-        lists = [List.empty_list(t) for t in (_INDEX, _INDEX, _VALUES, _VALUES)]
-        transfer = [List.empty_list(t) for t in (_INDEX, _INDEX, _VALUES) * 2]
-        work = [List.empty_list(_VALUES) for _ in range(3)]
+        every = _empty_lists()
+        matrices, transfer, work = every[:4], every[4:10], every[10:]
         for lvl, level in enumerate(lv):
             n = level.A.shape[0]
             for w in work:
                 w.append(np.zeros(n))
             if lvl == len(lv) - 1:
                 break
-            ptr, idx, val = csr_arrays(level.A) if lvl else (
-                np.zeros(1, np.uint32), np.zeros(0, np.uint32), np.zeros(0))
-            for target, arr in zip(lists, (ptr, idx, val,
-                                           1.0 / level.A.diagonal() if lvl else np.zeros(0))):
+            if lvl:
+                matrix = (*csr_arrays(level.A), 1.0 / level.A.diagonal())
+            else:   # the finest level smooths with the matrix being solved (v_cycle's f_*)
+                matrix = (np.zeros(1, np.uint32), np.zeros(0, np.uint32), np.zeros(0),
+                          np.zeros(0))
+            for target, arr in zip(matrices, matrix):
                 target.append(arr)
             for k, arr in enumerate(csr_arrays(level.R) + csr_arrays(level.P)):
                 transfer[k].append(arr)
         coarse = np.ascontiguousarray(scipy.linalg.pinv(lv[-1].A.toarray()))
-        self._arrays = (*lists, *transfer, *work, coarse)
+        self._arrays = (*every, coarse)
 
     def arrays(self):
         """The tuple :func:`v_cycle` takes as ``levels``."""

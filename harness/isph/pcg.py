@@ -25,10 +25,9 @@ projected off that vector, z[null] -= mean(z[null]), as
 from __future__ import annotations
 
 import numpy as np
-from numba import njit, types
-from numba.typed import List
+from numba import njit
 
-from .multigrid import csr_arrays, product, v_cycle
+from .multigrid import csr_arrays, no_levels, product, v_cycle
 
 
 @njit(cache=True)
@@ -44,7 +43,7 @@ def _dot(a, b):
 @njit(cache=True, error_model="numpy")
 def _cg(indptr, indices, data, b, x, inv_diag, levels, atol, maxiter, null):
     """CG from x; the preconditioner is the diagonal when ``levels`` holds no
-    transfer operators (:data:`_NO_LEVELS`), else one V-cycle of them."""
+    transfer operators (:func:`.multigrid.no_levels`), else one V-cycle of them."""
     jacobi = len(levels[4]) == 0
     n = b.size
     r = np.empty(n)
@@ -100,18 +99,6 @@ def _cg(indptr, indices, data, b, x, inv_diag, levels, atol, maxiter, null):
     return maxiter, maxiter
 
 
-def _no_levels():
-    """The ``levels`` tuple of no hierarchy (Jacobi), typed as a :class:`Hierarchy`'s
-    so that one compiled _cg serves both."""
-    index, values = types.uint32[::1], types.float64[::1]
-    lists = [List.empty_list(t) for t in (index, index, values, values)
-             + (index, index, values) * 2 + (values,) * 3]
-    return (*lists, np.zeros((0, 0)))
-
-
-_NO_LEVELS = None
-
-
 def _solve(name, a, b, x0, rtol, atol, maxiter, null, levels, diagonal):
     b = np.ascontiguousarray(b, dtype=np.float64)
     norm_b = float(np.linalg.norm(b))
@@ -141,10 +128,7 @@ def jacobi_cg(a, b, x0=None, *, rtol=1e-5, atol=0.0, maxiter=None, null=None):
 
     Returns (x, info, iterations) with scipy's ``info``: 0 converged, maxiter
     if not.  ``b`` = 0 gives x = 0 at once, as scipy does."""
-    global _NO_LEVELS
-    if _NO_LEVELS is None:
-        _NO_LEVELS = _no_levels()
-    return _solve("jacobi_cg", a, b, x0, rtol, atol, maxiter, null, _NO_LEVELS, None)
+    return _solve("jacobi_cg", a, b, x0, rtol, atol, maxiter, null, no_levels(), None)
 
 
 def amg_cg(a, b, hierarchy, x0=None, *, rtol=1e-5, atol=0.0, maxiter=None, null=None,
