@@ -39,6 +39,9 @@ from .isph_common import (ISPHCase, config_for, initial_state, require_wall_supp
 LAYERS = 4
 #: the start-up is not a steady state: no steady time before this
 STEADY_T_MIN = 2.0
+#: a cavity run records its time series (kinetic energy, max |div u|, ...) every this
+#: many steps; the record's divergence pass costs about a tenth of a 40k step
+SERIES_EVERY = 10
 CYLINDER = (*CYLINDER_CENTRE, CYLINDER_RADIUS)
 
 
@@ -151,7 +154,7 @@ class CavityCase(ISPHCase):
 
         state = initial_state(pos, vel, wall)
         solver, wall_s = run_solver(self, cfg, state, domain=(np.zeros(2), np.ones(2)),
-                                    series_every=10, checkpoint_every=every, callback=watch,
+                                    series_every=SERIES_EVERY, checkpoint_every=every, callback=watch,
                                     constraint=reflect_into(self.cylinder),
                                     wall_geometry=wall_geometry(self.cylinder))
         watch(solver)   # a run resumed from a checkpoint at t_end takes no step

@@ -6,8 +6,9 @@ The goal of the ISPH issue: <= 60 ms per step at 40k on this 2-core machine.
 
 ``test_isph_step_developed`` times the step the dx = 0.005 cylinder campaign takes
 (its case's configuration: A = 20, the CFL step, one wall-pressure sweep, so two PPE
-solves) after 100 untimed steps from rest, once per PPE cycle from the same state
-(read the two cycles' ratio).  By then a step needs about 19 CG iterations (both
+solves; a series record every SERIES_EVERY steps, as the case takes them, so the mean
+over the rounds is the campaign's cost per step) after 100 untimed steps from rest,
+once per PPE cycle from the same state (read the two cycles' ratio).  By then a step needs about 19 CG iterations (both
 solves) with pyamg's symmetric cycle and about 15.5 with ours (20 before its finest
 level smoothed with the current matrix, 2026-12-17); the campaign at t = 4.9 needed
 about 25 with the symmetric cycle (40 PPE systems captured there), so this still
@@ -17,10 +18,9 @@ both in one session and read their ratio.
 import copy
 import dataclasses
 
-import numpy as np
 import pytest
 
-from harness.cases.cavity import cavity_layout
+from harness.cases.cavity import SERIES_EVERY, cavity_layout
 from harness.cases.isph_common import initial_state
 from harness.isph import Solver, SolverConfig
 from harness.isph.ppe import AMG_METHODS, PPE_CYCLES, PressureSolver, _amg_hierarchy
@@ -54,10 +54,13 @@ def _developed_case(n):
     from harness.cases.cavity import CavityCase, reflect_into, wall_geometry
     from harness.cases.isph_common import config_for
 
-    # the campaign case's own solver configuration (shifting, alpha, CFL step)
+    # the campaign case's own solver configuration (shifting, alpha, CFL step) and its
+    # series interval (until 2026-12-25 this took a record every step: about 6 ms a
+    # step, a tenth of it, that the campaign pays once in SERIES_EVERY steps)
     case = CavityCase(model="VISC-04", n=n, re=1000.0, cylinder=True, wall_pressure_sweeps=1)
     cfg = config_for(case, nu=1.0 / case.re, u_ref=1.0)
-    kw = dict(series_every=1, constraint=reflect_into(True), wall_geometry=wall_geometry(True))
+    kw = dict(series_every=SERIES_EVERY, constraint=reflect_into(True),
+              wall_geometry=wall_geometry(True))
     return cfg, kw
 
 
@@ -82,17 +85,19 @@ def test_isph_step_developed(benchmark, n, cycle):
     solver = Solver(dataclasses.replace(cfg, ppe_cycle=cycle), state, **kw)
     solver.step()  # this solver's first hierarchy, outside the timing
     solver.timers.clear()
-    start = len(solver.state.series["ppe_iterations"])
-    steps = 20
+    start = solver.state.ppe_iterations
+    steps = 2 * SERIES_EVERY   # whole series intervals: the mean holds the records' share
     benchmark.pedantic(solver.step, rounds=steps, iterations=1)
     per_phase = {k: v / steps for k, v in solver.timers.items()}
-    iters = float(np.mean(solver.state.series["ppe_iterations"][start:]))
+    iters = (solver.state.ppe_iterations - start) / steps
     benchmark.extra_info.update({f"{k}_s": v for k, v in per_phase.items()})
     benchmark.extra_info.update(fluid_particles=int((~wall).sum()), cg_iterations=iters)
     print(f"\nn={n} cylinder, developed, one sweep, {cycle} cycle: "
-          f"{benchmark.stats.stats.median * 1e3:.1f} ms/step, {iters:.1f} CG iterations per "
-          "step; " + ", ".join(f"{k} {v * 1e3:.1f} ms" for k, v in sorted(
-              per_phase.items(), key=lambda kv: -kv[1])))
+          f"{benchmark.stats.stats.median * 1e3:.1f} ms/step (median; mean "
+          f"{benchmark.stats.stats.mean * 1e3:.1f} ms, the campaign's cost per step), "
+          f"{iters:.1f} CG iterations per step; " + ", ".join(
+              f"{k} {v * 1e3:.1f} ms" for k, v in sorted(per_phase.items(),
+                                                          key=lambda kv: -kv[1])))
 
 
 _LATTICE_PPE = {}
