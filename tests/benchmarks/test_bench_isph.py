@@ -4,11 +4,14 @@ Run:  pytest -m bench tests/benchmarks/test_bench_isph.py --benchmark-enable -s
 n = 100 and 200 particles per side: 10k and 40k fluid particles (plus walls).
 The goal of the ISPH issue: <= 60 ms per step at 40k on this 2-core machine.
 
-``test_isph_step_developed`` times the step the dx = 0.005 cylinder campaign takes
-(its case's configuration: A = 20, the CFL step, one wall-pressure sweep, so two PPE
-solves; a series record every SERIES_EVERY steps, as the case takes them, so the mean
-over the rounds is the campaign's cost per step) after 100 untimed steps from rest,
-once per PPE cycle from the same state (read the two cycles' ratio).  By then a step needs about 19 CG iterations (both
+``test_isph_step_developed`` times the step the dx = 0.005 campaigns take after 100
+untimed steps from rest, once per PPE cycle from the same state (read the two
+cycles' ratio): ``flow = "cylinder"``, the cylinder campaign's case (A = 20, the CFL
+step, one wall-pressure sweep, so two PPE solves), and ``flow = "cavity"``, the Re =
+1000 cavity campaign's (the paper's run the issue's goal is sized for: one solve),
+both VISC-04, each with a series record every SERIES_EVERY steps as the cases take
+them, so that the mean over the rounds is the campaign's cost per step.  In the
+cylinder a step then needs about 19 CG iterations (both
 solves) with pyamg's symmetric cycle and about 15.5 with ours (20 before its finest
 level smoothed with the current matrix, 2026-12-17); the campaign at t = 4.9 needed
 about 25 with the symmetric cycle (40 PPE systems captured there), so this still
@@ -50,37 +53,41 @@ def test_isph_step(benchmark, n, model):
 _DEVELOPED = {}
 
 
-def _developed_case(n):
+def _developed_case(n, flow):
     from harness.cases.cavity import CavityCase, reflect_into, wall_geometry
     from harness.cases.isph_common import config_for
 
     # the campaign case's own solver configuration (shifting, alpha, CFL step) and its
     # series interval (until 2026-12-25 this took a record every step: about 6 ms a
     # step, a tenth of it, that the campaign pays once in SERIES_EVERY steps)
-    case = CavityCase(model="VISC-04", n=n, re=1000.0, cylinder=True, wall_pressure_sweeps=1)
+    cylinder = flow == "cylinder"
+    case = CavityCase(model="VISC-04", n=n, re=1000.0, cylinder=cylinder,
+                      wall_pressure_sweeps=1 if cylinder else 0)
     cfg = config_for(case, nu=1.0 / case.re, u_ref=1.0)
-    kw = dict(series_every=SERIES_EVERY, constraint=reflect_into(True),
-              wall_geometry=wall_geometry(True))
+    kw = dict(series_every=SERIES_EVERY, constraint=reflect_into(cylinder),
+              wall_geometry=wall_geometry(cylinder))
     return cfg, kw
 
 
-def _developed_state(n):
-    """The state after 100 steps from rest, run once per n and shared by the cycles."""
-    if n not in _DEVELOPED:
-        cfg, kw = _developed_case(n)
-        pos, vel, wall = cavity_layout(n, cylinder=True)
+def _developed_state(n, flow):
+    """The state after 100 steps from rest, run once per (n, flow) and shared by the
+    cycles."""
+    if (n, flow) not in _DEVELOPED:
+        cfg, kw = _developed_case(n, flow)
+        pos, vel, wall = cavity_layout(n, cylinder=flow == "cylinder")
         solver = Solver(cfg, initial_state(pos, vel, wall), **kw)
         for _ in range(100):
             solver.step()
-        _DEVELOPED[n] = solver.state
-    return copy.deepcopy(_DEVELOPED[n])
+        _DEVELOPED[n, flow] = solver.state
+    return copy.deepcopy(_DEVELOPED[n, flow])
 
 
 @pytest.mark.parametrize("cycle", PPE_CYCLES)
 @pytest.mark.parametrize("n", [100, 200])
-def test_isph_step_developed(benchmark, n, cycle):
-    cfg, kw = _developed_case(n)
-    state = _developed_state(n)
+@pytest.mark.parametrize("flow", ["cylinder", "cavity"])
+def test_isph_step_developed(benchmark, flow, n, cycle):
+    cfg, kw = _developed_case(n, flow)
+    state = _developed_state(n, flow)
     wall = state.is_wall
     solver = Solver(dataclasses.replace(cfg, ppe_cycle=cycle), state, **kw)
     solver.step()  # this solver's first hierarchy, outside the timing
@@ -92,7 +99,8 @@ def test_isph_step_developed(benchmark, n, cycle):
     iters = (solver.state.ppe_iterations - start) / steps
     benchmark.extra_info.update({f"{k}_s": v for k, v in per_phase.items()})
     benchmark.extra_info.update(fluid_particles=int((~wall).sum()), cg_iterations=iters)
-    print(f"\nn={n} cylinder, developed, one sweep, {cycle} cycle: "
+    solves = "one sweep, two solves" if flow == "cylinder" else "one solve"
+    print(f"\nn={n} {flow}, developed, {solves}, {cycle} cycle: "
           f"{benchmark.stats.stats.median * 1e3:.1f} ms/step (median; mean "
           f"{benchmark.stats.stats.mean * 1e3:.1f} ms, the campaign's cost per step), "
           f"{iters:.1f} CG iterations per step; " + ", ".join(
