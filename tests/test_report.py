@@ -230,6 +230,21 @@ def test_figures_show_each_model_at_its_own_finest_resolution(tmp_path):
     assert ns == [100] and suffix("VISC-01") == ""
 
 
+def test_cavity_wall_time_note_says_how_many_threads_the_cases_had():
+    """The table's wall-time note comes from the records' threads: the campaign's
+    cases ran two at a time on one thread each, a rerun alone on two (cavity_rerun);
+    the note once said "two at a time" whatever the records held."""
+    import pandas as pd
+
+    from harness.report.cavity import _wall_time_note
+
+    assert "on 2 numba thread(s)" in _wall_time_note(pd.DataFrame({"threads": [2]}))
+    assert "on 1 or 2 numba thread(s)" in _wall_time_note(
+        pd.DataFrame({"threads": [1, 2, 1.0]}))
+    assert "do not say" in _wall_time_note(pd.DataFrame({"n": [40]}))
+    assert "do not say" in _wall_time_note(pd.DataFrame({"threads": [None]}))
+
+
 def test_a_setting_fixed_at_each_resolution_is_part_of_the_series_not_a_variant():
     """The cylinder campaign runs dx = 0.005 alone with a wall-pressure sweep: that
     must not split Figure 14's series into a 4-point and a 1-point line, while a

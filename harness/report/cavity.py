@@ -529,6 +529,22 @@ def _series_note(g, columns) -> str:
             "a variant to compare at one n): " + ". ".join(parts) + ".")
 
 
+def _wall_time_note(g) -> str:
+    """How the table's wall times were taken, from the records' ``threads`` (the numba
+    threads of each case's process; the runner gives a local worker the cores divided
+    by the workers, so fewer threads than cores means cases ran side by side)."""
+    threads = (sorted({int(t) for t in g["threads"].dropna()}) if "threads" in g
+               else [])
+    if not threads:
+        return ("Wall times are of one process each (the records do not say on how many "
+                "threads).")
+    each = " or ".join(str(t) for t in threads)
+    return (f"Wall times are of one process each, on {each} numba thread(s) per case "
+            "(the records' threads); a case with fewer threads than the machine's cores "
+            "shared the machine with other cases, so wall times are comparable within a "
+            "suite only roughly.")
+
+
 def _timing_notes(g) -> list[str]:
     """Why a case's timings are blank (a record's ``timing_note``)."""
     if "timing_note" not in g:
@@ -560,9 +576,7 @@ def _flow_section(g, cylinder, re, out_dir, failed=(), extra=None, series_settin
                            "Wall reflections: fluid particles mirrored back across a wall "
                            "line by the kinematic safeguard (see harness.cases.cavity)."
                            + (_hugging_note(sorted(g["n"].unique())) if cylinder else ""),
-                           "Wall times are of one process; cases ran two at a time on a "
-                           "2-core machine, so they are comparable within a suite only "
-                           "roughly."] + ([_series_note(g, moving)] if moving else [])
+                           _wall_time_note(g)] + ([_series_note(g, moving)] if moving else [])
                           + _timing_notes(g)})
     orders = orders_block(g, metrics, "Convergence orders")
     if orders:
