@@ -142,7 +142,8 @@ def _load(path):
 
 def _report(suite, store, reports_dir):
     from .gates import evaluate_suite
-    from .report import build_report
+    from .replicates import find_replicates
+    from .report import USES_REPLICATES, build_report
     from .runner import suite_meta, suite_records
 
     records = suite_records(suite, store)
@@ -151,7 +152,10 @@ def _report(suite, store, reports_dir):
                         f"run 'harness run {suite.path}' first")
     gates = evaluate_suite(suite, records)
     out = Path(reports_dir) / suite.name
-    return build_report(suite_meta(suite), records, gates, out)
+    meta = suite_meta(suite)
+    if suite.kind in USES_REPLICATES:
+        meta["replicates"] = find_replicates(store, suite.name, suite.kind, records)
+    return build_report(meta, records, gates, out)
 
 
 def _run(suite, store, **kwargs):

@@ -343,17 +343,23 @@ def suite_records(suite, store: Store) -> list[dict]:
     comparisons with reference data here, so that every record read is
     compared with the same, current references, whatever was committed when
     the case ran."""
+    return folder_records(suite.kind, store.records(suite.name, ids=suite.ids()))
+
+
+def folder_records(kind: str, records: list[dict], rescore: bool = True) -> list[dict]:
+    """Stored records of ``kind`` as :func:`suite_records` reads them: stale ones
+    left out, id-neutral fields filled with their defaults, and (``rescore``) the
+    kind's comparisons with reference data recomputed."""
     from .cases import KINDS
 
-    records = store.records(suite.name, ids=suite.ids())
-    cls = KINDS.get(suite.kind)
+    cls = KINDS.get(kind)
     if cls is not None:
         records = [r for r in records if not stale_record(cls, r)]
         fill_id_neutral(cls, records)
-    rescore = getattr(cls, "rescore", None)
-    if rescore is None:
+    rescorer = getattr(cls, "rescore", None) if rescore else None
+    if rescorer is None:
         return records
-    return [rescore(r) if r.get("status") == "ok" else r for r in records]
+    return [rescorer(r) if r.get("status") == "ok" else r for r in records]
 
 
 def suite_meta(suite) -> dict:

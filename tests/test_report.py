@@ -173,9 +173,34 @@ def test_cavity_verdict_does_not_rank_models_closer_than_the_measured_spread():
     g = pd.DataFrame([{"model": m, "n": n, "err_u_min": e * (2 if n == 50 else 1),
                        "ghia_u_rms": e} for m, e in errs.items() for n in (50, 100)])
     text = " ".join(b["text"] for b in _verdict(g, False, GHIA_METRICS, 1000.0))
-    assert "best model by Err(u_min) is VISC-01" in text
+    assert "smallest Err(u_min) is VISC-01's" in text
     assert "VISC-01, VISC-03 and VISC-04 lie within 15%" in text
+    assert "paper's conclusion (VISC-04) is among the tied" in text
     assert (0.0175 - 0.0150) / 0.0175 < ERR_SPREAD < (0.0323 - 0.0150) / 0.0323
+
+
+def test_cavity_verdict_ties_by_the_range_of_a_case_s_reruns_where_they_exist():
+    """Err 0.0022 (VISC-01), 0.0100 (VISC-02), 0.0162 (VISC-04) at one n; VISC-01's
+    case was rerun twice (0.0081, 0.0124): a range of 0.0102, so VISC-02 (0.0078
+    above) is not ranked against VISC-01 and VISC-04 (0.0140 above) is; the 15 %
+    fallback would have ranked all three."""
+    import pandas as pd
+
+    from harness.report.cavity import GHIA_METRICS, _verdict
+
+    errs = {"VISC-01": 0.0022, "VISC-02": 0.0100, "VISC-04": 0.0162}
+    g = pd.DataFrame([{"model": m, "n": 200, "case_id": f"c-{m}", "err_u_min": e,
+                       "ghia_u_rms": 0.01} for m, e in errs.items()])
+    runs = {"c-VISC-01": [("cavity", 0.0022), ("rerun", 0.0081), ("spread", 0.0124)],
+            "c-VISC-02": [("cavity", 0.0100)], "c-VISC-04": [("cavity", 0.0162)]}
+    text = " ".join(b["text"] for b in _verdict(g, False, GHIA_METRICS, 1000.0,
+                                                 runs=lambda metric: runs))
+    assert "VISC-02's Err differs from VISC-01's, the smallest, by less than 0.0102" in text
+    assert "over 3 runs of VISC-01's case" in text
+    assert "not reproduced (VISC-04 is ranked below)" in text
+    # without the reruns, 15 % of the larger Err: nobody is tied
+    text = " ".join(b["text"] for b in _verdict(g, False, GHIA_METRICS, 1000.0))
+    assert "best model by Err(u_min) is VISC-01: this differs from" in text
 
 
 def test_cavity_verdict_reports_a_partly_finished_finer_resolution():

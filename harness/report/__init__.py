@@ -41,13 +41,19 @@ BUILDERS = {"patch": _patch, "taylor_green": _flows, "poiseuille": _flows, "coue
             "hydrostatic": _flows, "cavity": _cavity, "openfoam": _openfoam}
 
 
+#: report kinds whose pages use reruns of their cases from other suites of the store
+#: (``suite["replicates"]``, :func:`harness.replicates.find_replicates`)
+USES_REPLICATES = {"cavity"}
+
+
 def build_report(suite: dict, records: list[dict], gates: list[dict], out_dir) -> Path:
     """Write ``out_dir/index.html`` and its figures for ``suite``; return the html path.
 
     ``suite``: dict with name, kind, description, path and provenance;
     ``records``: one flat dict per case (records whose status is not "ok" are
     listed as failed and excluded from the physics); ``gates``: dicts with
-    name, type, why, passed, detail.  ValueError for an unknown ``suite["kind"]``.
+    name, type, why, passed, detail; ``suite["replicates"]`` (optional, kinds in
+    :data:`USES_REPLICATES`): reruns of the suite's cases stored in other suites.  ValueError for an unknown ``suite["kind"]``.
     """
     kind = suite.get("kind") if isinstance(suite, dict) else None
     if kind not in BUILDERS:
@@ -57,4 +63,4 @@ def build_report(suite: dict, records: list[dict], gates: list[dict], out_dir) -
     return Path(BUILDERS[kind](suite, list(records), list(gates or []), out_dir))
 
 
-__all__ = ["BUILDERS", "build_report"]
+__all__ = ["BUILDERS", "USES_REPLICATES", "build_report"]

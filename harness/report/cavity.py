@@ -27,6 +27,7 @@ import pandas as pd  # noqa: E402
 
 
 from .. import analysis as A  # noqa: E402
+from .. import replicates as R  # noqa: E402
 from .common import (  # noqa: E402
     clear_figures, ensemble_keys, figure_block, finest_each, fixed_per_n, fmt_param,
     orders_block, rank_n, slug, spread_table, table_html, values_along_n, varied_params,
@@ -118,7 +119,37 @@ def _ranking(g, metric, n):
 ERR_SPREAD = 0.153
 
 
-def _verdict(g, cylinder, metrics, re=1000.0) -> list[dict]:
+def _ties(rank, key, runs):
+    """The models of ``rank`` (best first) not ranked against the best, and why.
+
+    Where a ranked case has reruns in other suites (:mod:`harness.replicates`), two
+    models are tied when their Err differ by less than the widest range of Err over
+    one case's runs at this resolution; elsewhere, when they differ by less than
+    :data:`ERR_SPREAD` of the larger, the relative spread measured at dx = 0.025."""
+    first = getattr(rank[0], key)
+    width = R.tie_width([getattr(r, "case_id", None) for r in rank], runs)
+    if width is None:
+        tied = [r.model for r in rank if getattr(r, key) - first < ERR_SPREAD * getattr(r, key)]
+        names = ", ".join(tied[:-1]) + " and " + tied[-1] if len(tied) > 1 else ""
+        why = (f"The Err of {names} lie within {ERR_SPREAD:.0%} of the smallest here, less "
+               "than the spread of Err over round-off-sized changes of the start (suite "
+               "cavity_spread, measured at dx = 0.025 in the cavity only)")
+        return tied, why
+    w, cid, k = width
+    model = next(r.model for r in rank if getattr(r, "case_id", None) == cid)
+    vals = [v for _, v in runs[cid]]
+    tied = [r.model for r in rank if getattr(r, key) - first < w]
+    others = tied[1:]
+    names = ", ".join(others[:-1]) + (" and " if len(others) > 1 else "") + others[-1] \
+        if others else ""
+    why = (f"{names}'s Err differ{'s' if len(others) == 1 else ''} from {tied[0]}'s, the "
+           f"smallest, by less than {w:.4f}, the range of Err over {k} runs of {model}'s "
+           f"case at this resolution ({min(vals):.4f} to {max(vals):.4f}; the table of "
+           "reruns below)")
+    return tied, why
+
+
+def _verdict(g, cylinder, metrics, re=1000.0, runs=None) -> list[dict]:
     blocks = []
     key, label = metrics[0]
     if key not in g:
@@ -156,28 +187,30 @@ def _verdict(g, cylinder, metrics, re=1000.0) -> list[dict]:
                  + " have finished" + (f"; {', '.join(missing)} not yet, so the models are "
                                        "not ranked there" if missing else "") + ".")
     blocks.append({"type": "verdict", "text": text})
-    agree = "agrees with" if best == "VISC-04" else "differs from"
     scale = ("" if n_max >= 200 else
              f" The paper's finest case is dx = 0.005 (n = 200); the finest here is "
              f"dx = {1 / n_max:g}, so this verdict is at a coarser resolution than the "
              "paper's.")
-    close = ""
-    first = getattr(rank[0], key)
-    tied = [r.model for r in rank if getattr(r, key) - first < ERR_SPREAD * getattr(r, key)]
+    tied, why = _ties(rank, key, runs(key) if runs else {})
     if len(tied) > 1:
-        names = ", ".join(tied[:-1]) + " and " + tied[-1]
-        close = (f" The Err of {names} lie within {ERR_SPREAD:.0%} of the smallest here, "
-                 "less than the spread of Err over round-off-sized changes of the start "
-                 "(suite cavity_spread, measured at dx = 0.025 in the cavity only), so one "
-                 "run of each does not rank them.")
+        lead = (f"Here the smallest Err(u_min) is {best}'s. {why}, so one run of each "
+                "does not rank them")
+        if re == 1000:
+            lead += (": by this measure the paper's conclusion (VISC-04) is "
+                     + ("among the tied, neither confirmed nor contradicted"
+                        if "VISC-04" in tied else "not reproduced (VISC-04 is ranked below)"))
+        lead += "."
+    else:
+        lead = f"Here the best model by Err(u_min) is {best}"
+        if re == 1000:
+            lead += (": this " + ("agrees with" if best == "VISC-04" else "differs from")
+                     + " the paper's conclusion (VISC-04)")
+        lead += "."
     if re != 1000:
-        blocks.append({"type": "verdict", "text": f"Here the best model by Err(u_min) is "
-                       f"{best}.{close} The paper studies Re = 1000 only."})
+        blocks.append({"type": "verdict", "text": lead + " The paper studies Re = 1000 only."})
         return blocks
     blocks.append({"type": "text", "text": PAPER[cylinder]})
-    blocks.append({"type": "verdict",
-                   "text": f"Here the best model by Err(u_min) is {best}: this {agree} the "
-                           f"paper's conclusion (VISC-04).{close}{scale}"})
+    blocks.append({"type": "verdict", "text": lead + scale})
     return blocks
 
 
@@ -553,7 +586,39 @@ def _timing_notes(g) -> list[str]:
             for r in g.dropna(subset=["timing_note"]).itertuples()]
 
 
-def _flow_section(g, cylinder, re, out_dir, failed=(), extra=None, series_settings=()):
+def _reruns_block(g, metrics, runs):
+    """A table of the section's cases that have reruns in other suites of the store
+    (harness.replicates): each metric's value in each run, and its spread."""
+    if runs is None or "case_id" not in g:
+        return []
+    rows = []
+    for key, label in metrics[:1] + [m for m in metrics if "rms" in m[0]]:
+        by_case = runs(key)
+        for r in g.sort_values(["n", "model"]).itertuples():
+            vals = by_case.get(r.case_id, [])
+            if len(vals) < 2:
+                continue
+            v = [x for _, x in vals]
+            rows.append({"metric": label, "model": r.model, "dx": f"{1 / r.n:g}",
+                         "runs (suite: value)": ", ".join(f"{su}: {x:.4g}" for su, x in vals),
+                         "min": f"{min(v):.4g}", "median": f"{np.median(v):.4g}",
+                         "max": f"{max(v):.4g}",
+                         "(max - min) / median": f"{R.spread(v):.0%}"
+                         if R.spread(v) is not None else "–"})
+    if not rows:
+        return []
+    return [{"type": "table", "title": "Reruns of these cases in other suites",
+             "html": table_html(pd.DataFrame(rows), index=False), "notes": [
+                 "The same case (every field equal except the seed and a start moved by at "
+                 f"most {R.ROUNDOFF_AMPLITUDE:g} dx) found in other folders of the store, "
+                 "e.g. rerun with newer code or from a perturbed lattice; the first value "
+                 "is this suite's record. The spread says how far one run's number can be "
+                 "trusted; the verdict above ties models whose Err differ by less than the "
+                 "largest spread of Err at that resolution."]}]
+
+
+def _flow_section(g, cylinder, re, out_dir, failed=(), extra=None, series_settings=(),
+                  runs=None):
     name = ("Cavity with a cylinder" if cylinder else "Lid-driven cavity") + f", Re = {re:g}"
     for k, v in (extra or {}).items():
         name += f", {k} = {fmt_param(v)}" + (" (CFL step)" if k == "dt" and v == 0 else "")
@@ -594,7 +659,8 @@ def _flow_section(g, cylinder, re, out_dir, failed=(), extra=None, series_settin
             f"by t_end = {g['t_end'].max():g}" + (
                 "; the records are the state at t_end, as in the paper (t = 40)."
                 if not met.all() else ".") )})
-    blocks += _verdict(g, cylinder, metrics, re)
+    blocks += _verdict(g, cylinder, metrics, re, runs)
+    blocks += _reruns_block(g, metrics, runs)
     if failed:
         blocks.append({"type": "verdict", "text": _failed_text(failed)})
     figs = (_fig_vectors(g, cylinder, out_dir, tag) + _fig_maps(g, refs, cylinder, out_dir, tag)
@@ -610,6 +676,11 @@ def build(suite: dict, records: list[dict], gates: list[dict], out_dir):
     out_dir.mkdir(parents=True, exist_ok=True)
     clear_figures(out_dir)
     df = A.records_frame(records)
+    replicates = suite.get("replicates") or []
+
+    def runs(metric):
+        return R.replicate_runs(records, replicates, "cavity", metric)
+
     sections = []
     if df.empty:
         sections.append({"id": "results", "title": "Results", "blocks": [
@@ -641,5 +712,5 @@ def build(suite: dict, records: list[dict], gates: list[dict], out_dir):
                       and bool(r.get("cylinder", False)) == bool(cyl) and r.get("re") == re
                       and all(r.get(k) == v for k, v in extra.items())]
             sections.append(_flow_section(g, bool(cyl), float(re), out_dir, failed, extra,
-                                          series_settings=per_n))
+                                          series_settings=per_n, runs=runs))
     return write_page(out_dir, suite, records, gates, sections)

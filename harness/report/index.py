@@ -119,9 +119,10 @@ def _mode(values) -> str:
 def _build_suite(name: str, store, reports_dir: Path, files: list[Path]) -> SuiteEntry:
     from ..gates import evaluate_suite
     from ..provenance import provenance
+    from ..replicates import find_replicates
     from ..runner import suite_meta, suite_records
     from ..suite import SuiteError, load_suite
-    from . import build_report
+    from . import USES_REPLICATES, build_report
 
     entry = SuiteEntry(name)
     all_records = store.records(name)
@@ -143,6 +144,8 @@ def _build_suite(name: str, store, reports_dir: Path, files: list[Path]) -> Suit
         records = suite_records(suite, store)
         entry.stale = len(all_records) - len(records)
         meta = suite_meta(suite)
+        if suite.kind in USES_REPLICATES:
+            meta["replicates"] = find_replicates(store, suite.name, suite.kind, records)
         entry.suite_file = str(files[0])
         try:
             entry.gates = evaluate_suite(suite, records) if records else []
@@ -161,7 +164,7 @@ def _build_suite(name: str, store, reports_dir: Path, files: list[Path]) -> Suit
         notes.append("no records of the suite's current cases in the store")
     else:
         try:
-            entry.ranking = rank_blocks(records, entry.kind)
+            entry.ranking = rank_blocks(records, entry.kind, meta.get("replicates"))
         except Exception as exc:  # as for the gates: a finding on the page, not a crash
             notes.append(f"models not ranked: {type(exc).__name__}: {exc}")
         out = reports_dir / name

@@ -23,6 +23,7 @@ from __future__ import annotations
 import pandas as pd
 
 from ..analysis import fit_order
+from ..replicates import replicate_runs, tie_width
 from .common import (fixed_per_n, fmt_param, rank_n, series_blocks, values_along_n,
                      varied_params)
 
@@ -63,18 +64,23 @@ def primary_metric(kind: str, records) -> tuple[str, str] | None:
     return None
 
 
-def rank_at(g: pd.DataFrame, metric: str):
+def rank_at(g: pd.DataFrame, metric: str, width: float | None = None):
     """The ranking of the models of ``g`` (columns model, n, ``metric``) at the finest
     n where the most models have a value (:func:`.common.rank_n`): (n, the rows there
     best first, the models tied with the best, the models with a value elsewhere but
-    none there).  None when no model has a value."""
+    none there).  None when no model has a value.  ``width``: an absolute difference
+    within which models tie instead of ``TIE`` (the range of a case's reruns,
+    :func:`harness.replicates.tie_width`)."""
     g = g.dropna(subset=[metric])
     if g.empty:
         return None
     n, _ = rank_n(g, metric)
     at = g[g["n"] == n].sort_values(metric, kind="stable")
     best = float(at[metric].iloc[0])
-    tied = [m for m, v in zip(at["model"], at[metric]) if v <= best + TIE * abs(best)]
+    if width is None:
+        tied = [m for m, v in zip(at["model"], at[metric]) if v <= best + TIE * abs(best)]
+    else:
+        tied = [m for m, v in zip(at["model"], at[metric]) if v - best < width or v == best]
     missing = sorted(set(g["model"]) - set(at["model"]))
     return int(n), at, tied, missing
 
@@ -120,7 +126,7 @@ def _series_text(g, columns) -> str:
         for v, ns in values_along_n(g, c)) for c in columns)
 
 
-def rank_blocks(records, kind: str | None = None) -> pd.DataFrame:
+def rank_blocks(records, kind: str | None = None, replicates=None) -> pd.DataFrame:
     """One row per block with at least two models ranked (blocks of one model are
     left out): the block, the resolution ranked at (:func:`rank_at`), the metric, the
     best model(s), every model's value there best first (and the models without
@@ -128,7 +134,10 @@ def rank_blocks(records, kind: str | None = None) -> pd.DataFrame:
     the ranked n's settings where a series setting switches along n (named in the
     block; :func:`_switches`), along the whole series otherwise, and (patch test
     only, see ``COST``) its cost relative to the cheapest model's at that n.  With seeds, each model's median
-    over them.  Failed records are left out; empty when nothing can be ranked."""
+    over them.  Failed records are left out; empty when nothing can be ranked.
+    ``replicates``: reruns of the records' cases from other suites
+    (:func:`harness.replicates.find_replicates`); where a ranked case of a block without
+    seeds has them, models tie within the range of its runs (as on the cavity pages)."""
     ok = [r for r in records if r.get("status") == "ok"]
     columns = ["block", "n", "metric", "best", "ranking", "order in dx (best)",
                "cost (best / cheapest)"]
@@ -152,7 +161,13 @@ def rank_blocks(records, kind: str | None = None) -> pd.DataFrame:
         agg = {metric: "median"} | ({cost[0]: "median"} if cost and cost[0] in g else {})
         agg |= {c: "first" for c in series}
         per = g.groupby(["model", "n"], as_index=False).agg(agg)
-        n, at, tied, missing = rank_at(per, metric)
+        width = None
+        if replicates and "case_id" in g and ("seed" not in g or g["seed"].nunique() <= 1):
+            runs = replicate_runs(ok, replicates, kind, metric)
+            n_at, _ = rank_n(per, metric)
+            found = tie_width(g.loc[g["n"] == n_at, "case_id"], runs)
+            width = found[0] if found else None
+        n, at, tied, missing = rank_at(per, metric, width)
         if at["model"].nunique() < 2:
             continue
         same = per

@@ -1,0 +1,50 @@
+"""Reruns of a case found in other folders of a store (harness.replicates)."""
+import json
+
+from harness.cases import field_names
+from harness.replicates import (ROUNDOFF_AMPLITUDE, find_replicates, replicate_key,
+                                replicate_runs, spread, tie_width)
+from harness.runner import Store
+
+
+def _record(suite, cid, err, wall, **over):
+    r = {f: None for f in field_names("poiseuille")}
+    r.update(kind="poiseuille", model="VISC-01", n=20, t_end=1.0, amplitude=0.0,
+             seed=0, status="ok", suite=suite, case_id=cid, err=err, solver_wall_s=wall)
+    r.update(over)
+    return r
+
+
+def _write(root, rec):
+    d = root / rec["suite"]
+    d.mkdir(parents=True, exist_ok=True)
+    (d / f"{rec['case_id']}.json").write_text(json.dumps(rec))
+
+
+def test_replicates_differ_only_in_seed_and_a_round_off_start(tmp_path):
+    own = _record("main", "a", 0.010, 5.0)
+    _write(tmp_path, own)
+    _write(tmp_path, _record("rerun", "a", 0.012, 6.0))                      # newer code
+    _write(tmp_path, _record("spread", "b", 0.009, 7.0, amplitude=1e-6, seed=1))
+    _write(tmp_path, _record("spread", "c", 0.050, 8.0, amplitude=0.5, seed=1))  # disorder
+    _write(tmp_path, _record("other", "d", 0.020, 9.0, n=40))                   # another n
+    _write(tmp_path, _record("other", "e", 0.020, 9.5, model="VISC-03"))
+    _write(tmp_path, _record("failed", "f", 0.020, 9.9, status="failed"))
+    _write(tmp_path, _record("copy", "a", 0.010, 5.0))     # the same run copied
+    reps = find_replicates(Store(tmp_path), "main", "poiseuille", [own])
+    assert sorted(r["suite"] for r in reps) == ["copy", "rerun", "spread"]
+    runs = replicate_runs([own], reps, "poiseuille", "err")
+    assert [v for _, v in runs["a"]] == [0.010, 0.012, 0.009]     # the copy counted once
+    assert spread([0.010, 0.012, 0.009]) == (0.012 - 0.009) / 0.010
+    w, cid, k = tie_width(["a"], runs)
+    assert (cid, k) == ("a", 3) and abs(w - 0.003) < 1e-15
+    assert tie_width(["x"], runs) is None
+
+
+def test_replicate_key_treats_integer_and_float_fields_alike():
+    a = _record("s", "a", 0.0, 1.0, t_end=1)
+    b = _record("s", "b", 0.0, 2.0, t_end=1.0, amplitude=ROUNDOFF_AMPLITUDE, seed=3)
+    assert replicate_key(a, "poiseuille") == replicate_key(b, "poiseuille") is not None
+    assert replicate_key(_record("s", "c", 0.0, 1.0, amplitude=2 * ROUNDOFF_AMPLITUDE),
+                         "poiseuille") is None
+    assert replicate_key(a, "couette") is None
