@@ -195,7 +195,8 @@ def test_cavity_verdict_ties_by_the_range_of_a_case_s_reruns_where_they_exist():
             "c-VISC-02": [("cavity", 0.0100)], "c-VISC-04": [("cavity", 0.0162)]}
     text = " ".join(b["text"] for b in _verdict(g, False, GHIA_METRICS, 1000.0,
                                                  runs=lambda metric: runs))
-    assert "VISC-02's Err differs from VISC-01's, the smallest, by less than 0.0102" in text
+    assert ("smallest Err(u_min) is VISC-01's. VISC-02's Err differs from it by less than "
+            "0.0102" in text)
     assert "over 3 runs of VISC-01's case" in text
     assert "not reproduced (VISC-04 is ranked below)" in text
     # without the reruns, 15 % of the larger Err: nobody is tied

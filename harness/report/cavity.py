@@ -142,8 +142,8 @@ def _ties(rank, key, runs):
     others = tied[1:]
     names = ", ".join(others[:-1]) + (" and " if len(others) > 1 else "") + others[-1] \
         if others else ""
-    why = (f"{names}'s Err differ{'s' if len(others) == 1 else ''} from {tied[0]}'s, the "
-           f"smallest, by less than {w:.4f}, the range of Err over {k} runs of {model}'s "
+    why = (f"{names}'s Err differ{'s' if len(others) == 1 else ''} from it by less than "
+           f"{w:.4f}, the range of Err over {k} runs of {model}'s "
            f"case at this resolution ({min(vals):.4f} to {max(vals):.4f}; the table of "
            "reruns below)")
     return tied, why
