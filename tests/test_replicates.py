@@ -48,3 +48,37 @@ def test_replicate_key_treats_integer_and_float_fields_alike():
     assert replicate_key(_record("s", "c", 0.0, 1.0, amplitude=2 * ROUNDOFF_AMPLITUDE),
                          "poiseuille") is None
     assert replicate_key(a, "couette") is None
+
+
+def test_the_committed_cavity_campaign_finds_its_dx_0005_reruns():
+    """The campaign's VISC-01 case at dx = 0.005 was rerun in cavity_rerun and from a
+    moved lattice in cavity_rerun_spread (reports/records): the store search finds
+    both, and the campaign page's verdict at n = 200 ties by their range, not by the
+    15 % measured at dx = 0.025."""
+    from pathlib import Path
+
+    import pytest
+
+    from harness import analysis as A
+    from harness.report.cavity import GHIA_METRICS, OF_METRICS, _verdict
+    from harness.runner import suite_records
+    from harness.suite import load_suite
+
+    root = Path(__file__).resolve().parents[1]
+    store = Store(root / "reports" / "records")
+    if not (store.root / "cavity_rerun").is_dir():
+        pytest.skip("no committed rerun records")
+    suite = load_suite(root / "suites" / "cavity.toml")
+    records = [r for r in suite_records(suite, store)
+               if r.get("n") == 200 and r.get("wall_pressure", "adami") == "adami"]
+    reps = find_replicates(store, "cavity", "cavity", records)
+    runs = replicate_runs(records, reps, "cavity", "err_u_min")
+    visc01 = next(r for r in records if r["model"] == "VISC-01")
+    suites = [s for s, _ in runs[visc01["case_id"]]]
+    assert suites[0] == "cavity" and {"cavity_rerun", "cavity_rerun_spread"} <= set(suites)
+    g = A.records_frame(records)
+    text = " ".join(b["text"] for b in _verdict(g, False, GHIA_METRICS + OF_METRICS, 1000.0,
+                                                 runs=lambda m: replicate_runs(
+                                                     records, reps, "cavity", m)))
+    assert "'s case at this resolution" in text
+    assert "within 15%" not in text
