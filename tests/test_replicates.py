@@ -80,5 +80,6 @@ def test_the_committed_cavity_campaign_finds_its_dx_0005_reruns():
     text = " ".join(b["text"] for b in _verdict(g, False, GHIA_METRICS + OF_METRICS, 1000.0,
                                                  runs=lambda m: replicate_runs(
                                                      records, reps, "cavity", m)))
-    assert "'s case at this resolution" in text
+    assert "the median Err over each case's runs: VISC-01" in text
+    assert "The widest range of one case's runs here" in text
     assert "within 15%" not in text

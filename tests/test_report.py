@@ -179,26 +179,29 @@ def test_cavity_verdict_does_not_rank_models_closer_than_the_measured_spread():
     assert (0.0175 - 0.0150) / 0.0175 < ERR_SPREAD < (0.0323 - 0.0150) / 0.0323
 
 
-def test_cavity_verdict_ties_by_the_range_of_a_case_s_reruns_where_they_exist():
-    """Err 0.0022 (VISC-01), 0.0100 (VISC-02), 0.0162 (VISC-04) at one n; VISC-01's
-    case was rerun twice (0.0081, 0.0124): a range of 0.0102, so VISC-02 (0.0078
-    above) is not ranked against VISC-01 and VISC-04 (0.0140 above) is; the 15 %
-    fallback would have ranked all three."""
+def test_cavity_verdict_ranks_on_the_medians_of_reruns_where_they_exist():
+    """Err 0.0022 (VISC-01), 0.0100 (VISC-02), 0.0162 (VISC-04), 0.0300 (VISC-03) at
+    one n. VISC-01's case was rerun twice (0.0081, 0.0124; median 0.0081, range
+    0.0102) and VISC-04's once (0.0060; median 0.0111): VISC-02 and VISC-04 lie within
+    0.0102 of VISC-01's median and tie with it, VISC-03 (0.0219 above) does not.  One
+    run each, 15 % of the larger Err, would have ranked VISC-01 first alone."""
     import pandas as pd
 
     from harness.report.cavity import GHIA_METRICS, _verdict
 
-    errs = {"VISC-01": 0.0022, "VISC-02": 0.0100, "VISC-04": 0.0162}
+    errs = {"VISC-01": 0.0022, "VISC-02": 0.0100, "VISC-04": 0.0162, "VISC-03": 0.0300}
     g = pd.DataFrame([{"model": m, "n": 200, "case_id": f"c-{m}", "err_u_min": e,
                        "ghia_u_rms": 0.01} for m, e in errs.items()])
     runs = {"c-VISC-01": [("cavity", 0.0022), ("rerun", 0.0081), ("spread", 0.0124)],
-            "c-VISC-02": [("cavity", 0.0100)], "c-VISC-04": [("cavity", 0.0162)]}
+            "c-VISC-04": [("cavity", 0.0162), ("rerun", 0.0060)],
+            "c-VISC-02": [("cavity", 0.0100)], "c-VISC-03": [("cavity", 0.0300)]}
     text = " ".join(b["text"] for b in _verdict(g, False, GHIA_METRICS, 1000.0,
                                                  runs=lambda metric: runs))
-    assert ("smallest Err(u_min) is VISC-01's. VISC-02's Err differs from it by less than "
-            "0.0102" in text)
-    assert "over 3 runs of VISC-01's case" in text
-    assert "not reproduced (VISC-04 is ranked below)" in text
+    assert ("median Err over each case's runs: VISC-01 0.0081 (3 runs), VISC-02 0.0100 "
+            "(1 run), VISC-04 0.0111 (2 runs), VISC-03 0.0300 (1 run)") in text
+    assert "widest range of one case's runs here is 0.0102 (VISC-01: 3 runs" in text
+    assert "VISC-01, VISC-02 and VISC-04 differ by less than that" in text
+    assert "(VISC-04) is among the tied" in text
     # without the reruns, 15 % of the larger Err: nobody is tied
     text = " ".join(b["text"] for b in _verdict(g, False, GHIA_METRICS, 1000.0))
     assert "best model by Err(u_min) is VISC-01: this differs from" in text

@@ -188,8 +188,9 @@ def test_one_resolution_blocks_along_n_form_a_series():
 
 def test_a_case_s_reruns_set_the_tie_where_they_exist():
     """At n = 20 VISC-03 (1.0e-2) leads VISC-01 (1.6e-2) by 60 %, four times TIE; VISC-03's
-    case was rerun in another suite at 2.0e-2: its runs span 1.0e-2, so the two models
-    tie (as on the cavity page), and without the rerun they do not."""
+    case was rerun in another suite at 2.0e-2: its median is 1.5e-2 and its runs span
+    1.0e-2, so the two models tie (as on the cavity page), and without the rerun they
+    do not."""
     recs = [_rec("VISC-01", 10, 3e-2, case_id="a10"), _rec("VISC-01", 20, 1.6e-2, case_id="a20"),
             _rec("VISC-03", 10, 2e-2, case_id="b10"), _rec("VISC-03", 20, 1.0e-2, case_id="b20")]
     rerun = dict(recs[3], suite="rerun", err_eq21=2.0e-2, solver_wall_s=9.0)
@@ -197,3 +198,5 @@ def test_a_case_s_reruns_set_the_tie_where_they_exist():
     assert alone["best"] == "VISC-03"
     (row,) = rank_blocks(recs, "patch", [rerun]).to_dict("records")
     assert row["best"] == "VISC-03 ≈ VISC-01 (tied)"
+    assert row["ranking"] == "VISC-03 1.50e-02 < VISC-01 1.60e-02"
+    assert "medians over each case's runs" in row["block"]

@@ -119,34 +119,47 @@ def _ranking(g, metric, n):
 ERR_SPREAD = 0.153
 
 
-def _ties(rank, key, runs):
-    """The models of ``rank`` (best first) not ranked against the best, and why.
+def _names(models):
+    return ", ".join(models[:-1]) + (" and " if len(models) > 1 else "") + models[-1]
 
-    Where a ranked case has reruns in other suites (:mod:`harness.replicates`), two
-    models are tied when their Err differ by less than the widest range of Err over
-    one case's runs at this resolution; elsewhere, when they differ by less than
+
+def _ties(rank, key, runs):
+    """(best model, the models not ranked against it, the sentences that say so or "",
+    whether reruns were used).
+
+    Where a ranked case has reruns in other suites (:mod:`harness.replicates`), each
+    model's value is its median over its case's runs, and two models are tied when
+    their medians differ by less than the widest range of Err over one case's runs at
+    this resolution.  Elsewhere one run each, tied when they differ by less than
     :data:`ERR_SPREAD` of the larger, the relative spread measured at dx = 0.025."""
-    first = getattr(rank[0], key)
     width = R.tie_width([getattr(r, "case_id", None) for r in rank], runs)
     if width is None:
+        first = getattr(rank[0], key)
         tied = [r.model for r in rank if getattr(r, key) - first < ERR_SPREAD * getattr(r, key)]
-        names = ", ".join(tied[:-1]) + " and " + tied[-1] if len(tied) > 1 else ""
-        why = (f"The Err of {names} lie within {ERR_SPREAD:.0%} of the smallest here, less "
-               "than the spread of Err over round-off-sized changes of the start (suite "
-               "cavity_spread, measured at dx = 0.025 in the cavity only)")
-        return tied, why
+        why = "" if len(tied) < 2 else (
+            f"The Err of {_names(tied)} lie within {ERR_SPREAD:.0%} of the smallest here, "
+            "less than the spread of Err over round-off-sized changes of the start (suite "
+            "cavity_spread, measured at dx = 0.025 in the cavity only), so one run of each "
+            "does not rank them.")
+        return rank[0].model, tied, why, False
     w, cid, k = width
-    model = next(r.model for r in rank if getattr(r, "case_id", None) == cid)
+    wide = next(r.model for r in rank if getattr(r, "case_id", None) == cid)
     vals = [v for _, v in runs[cid]]
-    tied = [r.model for r in rank if getattr(r, key) - first < w]
-    others = tied[1:]
-    names = ", ".join(others[:-1]) + (" and " if len(others) > 1 else "") + others[-1] \
-        if others else ""
-    why = (f"{names}'s Err differ{'s' if len(others) == 1 else ''} from it by less than "
-           f"{w:.4f}, the range of Err over {k} runs of {model}'s "
-           f"case at this resolution ({min(vals):.4f} to {max(vals):.4f}; the table of "
-           "reruns below)")
-    return tied, why
+    med = []
+    for r in rank:
+        v = [x for _, x in runs.get(getattr(r, "case_id", None), [])] or [getattr(r, key)]
+        med.append((float(np.median(v)), r.model, len(v)))
+    med.sort()
+    tied = [m for x, m, _ in med if x - med[0][0] < w]
+    listing = ", ".join(f"{m} {x:.4f} ({j} run{'s' if j > 1 else ''})" for x, m, j in med)
+    why = (f"With the reruns of these cases in other suites (the table below), the median "
+           f"Err over each case's runs: {listing}. The widest range of one case's runs here "
+           f"is {w:.4f} ({wide}: {k} runs, {min(vals):.4f} to {max(vals):.4f}); ")
+    if len(tied) > 1:
+        why += (f"{_names(tied)} differ by less than that, so these runs do not rank them.")
+    else:
+        why += f"the others' medians lie further than that above {med[0][1]}'s."
+    return med[0][1], tied, why, True
 
 
 def _verdict(g, cylinder, metrics, re=1000.0, runs=None) -> list[dict]:
@@ -191,21 +204,24 @@ def _verdict(g, cylinder, metrics, re=1000.0, runs=None) -> list[dict]:
              f" The paper's finest case is dx = 0.005 (n = 200); the finest here is "
              f"dx = {1 / n_max:g}, so this verdict is at a coarser resolution than the "
              "paper's.")
-    tied, why = _ties(rank, key, runs(key) if runs else {})
+    best, tied, why, reruns = _ties(rank, key, runs(key) if runs else {})
     if len(tied) > 1:
-        lead = (f"Here the smallest Err(u_min) is {best}'s. {why}, so one run of each "
-                "does not rank them")
+        lead = (f"Here the smallest Err(u_min) is {best}'s"
+                + (" (the median over its case's runs)" if reruns else "") + f". {why}")
         if re == 1000:
-            lead += (": by this measure the paper's conclusion (VISC-04) is "
-                     + ("among the tied, neither confirmed nor contradicted"
-                        if "VISC-04" in tied else "not reproduced (VISC-04 is ranked below)"))
-        lead += "."
+            lead += (" By this measure the paper's conclusion (VISC-04) is "
+                     + ("among the tied, neither confirmed nor contradicted."
+                        if "VISC-04" in tied else "not reproduced (VISC-04 is ranked below)."))
     else:
-        lead = f"Here the best model by Err(u_min) is {best}"
-        if re == 1000:
-            lead += (": this " + ("agrees with" if best == "VISC-04" else "differs from")
-                     + " the paper's conclusion (VISC-04)")
-        lead += "."
+        agree = "agrees with" if best == "VISC-04" else "differs from"
+        paper = f"this {agree} the paper's conclusion (VISC-04)"
+        if why:
+            lead = f"Here the best model by Err(u_min) is {best}. {why}"
+            if re == 1000:
+                lead += f" So {paper}."
+        else:
+            lead = f"Here the best model by Err(u_min) is {best}"
+            lead += f": {paper}." if re == 1000 else "."
     if re != 1000:
         blocks.append({"type": "verdict", "text": lead + " The paper studies Re = 1000 only."})
         return blocks

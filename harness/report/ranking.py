@@ -163,10 +163,20 @@ def rank_blocks(records, kind: str | None = None, replicates=None) -> pd.DataFra
         per = g.groupby(["model", "n"], as_index=False).agg(agg)
         width = None
         if replicates and "case_id" in g and ("seed" not in g or g["seed"].nunique() <= 1):
+            # reruns of the ranked cases in other suites: each model's median over its
+            # case's runs, tied within the widest range of one case's runs
             runs = replicate_runs(ok, replicates, kind, metric)
             n_at, _ = rank_n(per, metric)
-            found = tie_width(g.loc[g["n"] == n_at, "case_id"], runs)
-            width = found[0] if found else None
+            here = g[g["n"] == n_at]
+            found = tie_width(here["case_id"], runs)
+            if found:
+                width = found[0]
+                per = per.copy()
+                for model, cid in zip(here["model"], here["case_id"]):
+                    vals = [v for _, v in runs.get(cid, [])]
+                    if vals:
+                        row = (per["model"] == model) & (per["n"] == n_at)
+                        per.loc[row, metric] = float(pd.Series(vals).median())
         n, at, tied, missing = rank_at(per, metric, width)
         if at["model"].nunique() < 2:
             continue
@@ -184,6 +194,9 @@ def rank_blocks(records, kind: str | None = None, replicates=None) -> pd.DataFra
             best_cost = float(at.loc[at["model"] == tied[0], cost[0]].iloc[0])
             ratio = f"{best_cost / float(at[cost[0]].min()):.2f} ({cost[1]})"
         name = block or "all cases"
+        if width is not None:
+            name += (f" (at n = {n}: medians over each case's runs with its reruns in other "
+                     f"suites, tied within {width:.3g}, the widest range of one case's runs)")
         if series:
             name += f" (along the series: {_series_text(g, series)})"
         rows.append({"block": name, "n": n, "metric": label,
