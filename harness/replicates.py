@@ -73,33 +73,47 @@ def find_replicates(store, suite_name: str, kind: str, records: list[dict]) -> l
     return out
 
 
-def replicate_runs(records: list[dict], replicates: list[dict], kind: str,
-                   metric: str) -> dict:
-    """{case_id: [(suite, value), ...]} for each ok record of ``records``: its own
-    value of ``metric`` first, then those of its replicates (in ``replicates`` and
-    among ``records`` themselves), finite values only."""
-    def value(r):
-        v = r.get(metric)
-        return float(v) if isinstance(v, (int, float)) and np.isfinite(v) else None
-
+def replicate_groups(records: list[dict], replicates: list[dict], kind: str) -> dict:
+    """{case_id: [record, its replicates...]} for each ok record of ``records`` that
+    has at least one replicate (in ``replicates`` or among ``records``); a record
+    copied unchanged into another folder counts once."""
     def run(r):
         # a record copied into another folder is the same run, not a replicate
-        return (r.get("case_id"), value(r), r.get("solver_wall_s"))
+        return (r.get("case_id"), r.get("solver_wall_s"), r.get("steps"))
 
     pool = {}
     for r in list(records) + list(replicates):
         key = replicate_key(r, kind)
-        if key is not None and value(r) is not None:
+        if key is not None:
             pool.setdefault(key, {}).setdefault(run(r), r)
     out = {}
     for r in records:
         key = replicate_key(r, kind)
-        if key is None or value(r) is None:
+        if key is None:
             continue
-        own = run(r)
-        others = [q for k, q in pool[key].items() if k != own]
-        out[r["case_id"]] = [(r.get("suite", ""), value(r))] + [(q.get("suite", ""), value(q))
-                                                    for q in others]
+        others = [q for k, q in pool[key].items() if k != run(r)]
+        if others:
+            out[r["case_id"]] = [r] + others
+    return out
+
+
+def replicate_runs(records: list[dict], replicates: list[dict], kind: str,
+                   metric: str) -> dict:
+    """{case_id: [(suite, value), ...]} for each ok record of ``records`` with a
+    finite ``metric``: its own value first, then those of its replicates
+    (:func:`replicate_groups`), finite values only."""
+    def value(r):
+        v = r.get(metric)
+        return float(v) if isinstance(v, (int, float)) and np.isfinite(v) else None
+
+    groups = replicate_groups(records, replicates, kind)
+    out = {}
+    for r in records:
+        if replicate_key(r, kind) is None or value(r) is None:
+            continue
+        runs = groups.get(r["case_id"], [r])
+        out[r["case_id"]] = [(q.get("suite", ""), value(q)) for q in runs
+                             if value(q) is not None]
     return out
 
 
@@ -126,4 +140,4 @@ def spread(values) -> float | None:
 
 
 __all__ = ["FREE_FIELDS", "ROUNDOFF_AMPLITUDE", "find_replicates", "replicate_key",
-           "replicate_runs", "spread", "tie_width"]
+           "replicate_groups", "replicate_runs", "spread", "tie_width"]

@@ -357,6 +357,53 @@ def _break_gaps(coord, values, gap=0.05):
     return np.insert(c, cut, np.nan), np.insert(v, cut, np.nan)
 
 
+def _fig_reruns(g, groups, refs, cylinder, re, out_dir, tag):
+    """u(0.5, y) around its minimum for every run of each case of ``g`` that has reruns
+    in other suites (``groups``: :func:`harness.replicates.replicate_groups`), beside
+    Ghia's points and the finest OpenFOAM reference: whether runs differ by noise or as
+    a whole profile."""
+    from ..openfoam.metrics import line
+    from ..reference import GHIA_RE, ghia_profile
+
+    cases = [r for r in g.sort_values(["n", "model"]).itertuples()
+             if len(groups.get(getattr(r, "case_id", None), [])) >= 2][:6]
+    if not cases:
+        return []
+    fig, axes = plt.subplots(1, len(cases), figsize=(3.6 * len(cases) + 1, 4.6),
+                             layout="constrained", squeeze=False)
+    ghia = ghia_profile("u", re) if (re in GHIA_RE and not cylinder) else None
+    of = None
+    if refs:
+        yu, uu, _ = line(refs[-1].profiles, "x=0.5")
+        ok = np.isfinite(uu)
+        of = (yu[ok], uu[ok], refs[-1].metadata["mesh"]["label"])
+    for ax, case in zip(axes[0], cases):
+        runs = groups[case.case_id]
+        colours = plt.cm.viridis(np.linspace(0, 0.85, len(runs)))
+        for c, rec in zip(colours, runs):
+            ax.plot(np.array(rec["line_u"], dtype=float), rec["line_y"], color=c, lw=1.3,
+                    label=f"{rec.get('suite', '')}: u_min {rec['u_min']:.4f}")
+        if of:
+            ax.plot(of[1], of[0], "k--", lw=1.0, label=f"OpenFOAM {of[2]}")
+        if ghia is not None:
+            ax.plot(ghia["value"], ghia["coord"], "ks", mfc="white", ms=5,
+                    label="Ghia et al. 1982")
+        umins = [rec["u_min"] for rec in runs]
+        ys = [rec.get("u_min_y", 0.17) for rec in runs]
+        ax.set_xlim(min(umins) - 0.03, max(umins) + 0.12)
+        ax.set_ylim(float(np.mean(ys)) - 0.15, float(np.mean(ys)) + 0.15)
+        ax.set_title(f"{case.model}, dx = {1 / case.n:g}: {len(runs)} runs", fontsize=9)
+        ax.set_xlabel("u(0.5, y)")
+        ax.set_ylabel("y")
+        ax.legend(fontsize=7, loc="lower right")
+    return [figure_block(fig, out_dir, f"fig_reruns_{tag}",
+                         "Reruns of the same case: u(0.5, y) around its minimum",
+                         "Every run of each case that was rerun under another suite's name "
+                         "(the first: this suite's record), enlarged around the minimum of u "
+                         "along x = 0.5. Smooth curves shifted as a whole mean the runs "
+                         "reached different flows, not that the probe is noisy.")]
+
+
 def _fig_lines(g, refs, cylinder, re, out_dir, tag):
     from ..openfoam.metrics import line
     from ..reference import GHIA_RE, ghia_profile
@@ -634,7 +681,7 @@ def _reruns_block(g, metrics, runs):
 
 
 def _flow_section(g, cylinder, re, out_dir, failed=(), extra=None, series_settings=(),
-                  runs=None):
+                  runs=None, groups=None):
     name = ("Cavity with a cylinder" if cylinder else "Lid-driven cavity") + f", Re = {re:g}"
     for k, v in (extra or {}).items():
         name += f", {k} = {fmt_param(v)}" + (" (CFL step)" if k == "dt" and v == 0 else "")
@@ -681,7 +728,9 @@ def _flow_section(g, cylinder, re, out_dir, failed=(), extra=None, series_settin
         blocks.append({"type": "verdict", "text": _failed_text(failed)})
     figs = (_fig_vectors(g, cylinder, out_dir, tag) + _fig_maps(g, refs, cylinder, out_dir, tag)
             + _fig_lines(g, refs, cylinder, int(round(re)), out_dir, tag)
-            + _fig_err(g, refs, cylinder, out_dir, tag) + _fig_history(g, out_dir, tag))
+            + _fig_err(g, refs, cylinder, out_dir, tag) + _fig_history(g, out_dir, tag)
+            + (_fig_reruns(g, groups, refs, cylinder, int(round(re)), out_dir, tag)
+               if groups else []))
     return {"id": tag, "title": name, "blocks": blocks + figs}
 
 
@@ -696,6 +745,8 @@ def build(suite: dict, records: list[dict], gates: list[dict], out_dir):
 
     def runs(metric):
         return R.replicate_runs(records, replicates, "cavity", metric)
+
+    groups = R.replicate_groups(records, replicates, "cavity") if replicates else {}
 
     sections = []
     if df.empty:
@@ -728,5 +779,6 @@ def build(suite: dict, records: list[dict], gates: list[dict], out_dir):
                       and bool(r.get("cylinder", False)) == bool(cyl) and r.get("re") == re
                       and all(r.get(k) == v for k, v in extra.items())]
             sections.append(_flow_section(g, bool(cyl), float(re), out_dir, failed, extra,
-                                          series_settings=per_n, runs=runs))
+                                          series_settings=per_n, runs=runs,
+                                          groups=groups))
     return write_page(out_dir, suite, records, gates, sections)
