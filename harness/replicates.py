@@ -3,8 +3,10 @@
 A long case is often rerun under another suite's name: the same parameters with
 newer code (``suites/cavity_rerun.toml``), or from a start moved by a round-off-sized
 amount (``suites/cavity_rerun_spread.toml``, ``suites/cavity_spread.toml``).  Such a
-rerun is a *replicate* of the suite's case: it differs from it only by round-off, so
-the spread over replicates is how far one run's number can be trusted.  The
+rerun is a *replicate* of the suite's case: the same scheme and parameters, differing
+by round-off in the start or by code changes that keep the scheme (solver speed-ups,
+another BLAS; each record's provenance names its commit), so the spread over
+replicates is how far one run's number can be trusted.  The
 cavity report sets its "not ranked" threshold from them where they exist.
 
 Two records are replicates when every case field of their kind is equal except
@@ -59,11 +61,15 @@ def find_replicates(store, suite_name: str, kind: str, records: list[dict]) -> l
     root = store.root
     if not wanted or not root.is_dir():
         return []
+    # one read of each folder per Store object: the index asks once per suite
+    cache = store.__dict__.setdefault("_replicate_cache", {})
     out = []
     for d in sorted(p for p in root.iterdir() if p.is_dir()):
         if d.name == suite_name or d.name.startswith("."):
             continue
-        same_kind = [r for r in store.records(d.name) if r.get("kind") == kind]
+        if d.name not in cache:
+            cache[d.name] = store.records(d.name)
+        same_kind = [dict(r) for r in cache[d.name] if r.get("kind") == kind]
         if not same_kind:
             continue
         filled = folder_records(kind, same_kind, rescore=False)
@@ -73,25 +79,29 @@ def find_replicates(store, suite_name: str, kind: str, records: list[dict]) -> l
     return out
 
 
-def replicate_groups(records: list[dict], replicates: list[dict], kind: str) -> dict:
-    """{case_id: [record, its replicates...]} for each ok record of ``records`` that
-    has at least one replicate (in ``replicates`` or among ``records``); a record
-    copied unchanged into another folder counts once."""
-    def run(r):
-        # a record copied into another folder is the same run, not a replicate
-        return (r.get("case_id"), r.get("solver_wall_s"), r.get("steps"))
+def _run(r):
+    """What tells two runs apart: a record copied unchanged into another folder (the
+    campaign records kept beside cavity_dt's) is the same run, not a replicate."""
+    prov = r.get("provenance") if isinstance(r.get("provenance"), dict) else {}
+    return (r.get("case_id"), r.get("solver_wall_s"), r.get("steps"), prov.get("date"),
+            r.get("u_min"))
 
+
+def replicate_groups(records: list[dict], replicates: list[dict], kind: str) -> dict:
+    """{case_id: [record, its replicates...]} for each ok record of ``records`` with at
+    least one replicate in ``replicates`` (records of other suites: seeds within the
+    suite are its own ensembles, not reruns); copies of the same run count once."""
     pool = {}
-    for r in list(records) + list(replicates):
-        key = replicate_key(r, kind)
+    for q in replicates:
+        key = replicate_key(q, kind)
         if key is not None:
-            pool.setdefault(key, {}).setdefault(run(r), r)
+            pool.setdefault(key, {}).setdefault(_run(q), q)
     out = {}
     for r in records:
         key = replicate_key(r, kind)
         if key is None:
             continue
-        others = [q for k, q in pool[key].items() if k != run(r)]
+        others = [q for k, q in pool.get(key, {}).items() if k != _run(r)]
         if others:
             out[r["case_id"]] = [r] + others
     return out
@@ -100,8 +110,8 @@ def replicate_groups(records: list[dict], replicates: list[dict], kind: str) -> 
 def replicate_runs(records: list[dict], replicates: list[dict], kind: str,
                    metric: str) -> dict:
     """{case_id: [(suite, value), ...]} for each ok record of ``records`` with a
-    finite ``metric``: its own value first, then those of its replicates
-    (:func:`replicate_groups`), finite values only."""
+    finite ``metric``: its own value first, then those of its replicates in other
+    suites (:func:`replicate_groups`), finite values only."""
     def value(r):
         v = r.get(metric)
         return float(v) if isinstance(v, (int, float)) and np.isfinite(v) else None
@@ -131,6 +141,21 @@ def tie_width(case_ids, runs: dict):
     return best
 
 
+def pooled_error(runs: dict, case_id, ref=None):
+    """A case's error from all its runs (:func:`replicate_runs`): the median of its
+    values, or, given ``ref``, the distance of the median of its (signed) values from
+    ``ref``; as (error, number of runs), None without values or with a non-finite
+    ``ref``."""
+    vals = [v for _, v in runs.get(case_id, [])]
+    if not vals:
+        return None
+    if ref is None:
+        return float(np.median(vals)), len(vals)
+    if not np.isfinite(ref):
+        return None
+    return abs(float(np.median(vals)) - float(ref)), len(vals)
+
+
 def spread(values) -> float | None:
     """(max - min) / median of ``values``; None below two values or a median <= 0."""
     v = np.asarray(list(values), dtype=float)
@@ -139,5 +164,6 @@ def spread(values) -> float | None:
     return float((v.max() - v.min()) / np.median(v))
 
 
-__all__ = ["FREE_FIELDS", "ROUNDOFF_AMPLITUDE", "find_replicates", "replicate_key",
+__all__ = ["FREE_FIELDS", "ROUNDOFF_AMPLITUDE", "find_replicates", "pooled_error",
+           "replicate_key",
            "replicate_groups", "replicate_runs", "spread", "tie_width"]

@@ -2,8 +2,8 @@
 import json
 
 from harness.cases import field_names
-from harness.replicates import (ROUNDOFF_AMPLITUDE, find_replicates, replicate_key,
-                                replicate_runs, spread, tie_width)
+from harness.replicates import (ROUNDOFF_AMPLITUDE, find_replicates, replicate_groups,
+                                replicate_key, replicate_runs, spread, tie_width)
 from harness.runner import Store
 
 
@@ -80,6 +80,48 @@ def test_the_committed_cavity_campaign_finds_its_dx_0005_reruns():
     text = " ".join(b["text"] for b in _verdict(g, False, GHIA_METRICS + OF_METRICS, 1000.0,
                                                  runs=lambda m: replicate_runs(
                                                      records, reps, "cavity", m)))
-    assert "the median Err over each case's runs: VISC-01" in text
-    assert "The widest range of one case's runs here" in text
+    assert "Err of the median u_min over each case's runs: " in text
+    assert "The widest range of u_min over one case's runs here" in text
     assert "within 15%" not in text
+
+
+def test_seeds_within_a_suite_are_not_reruns_and_identical_reruns_tie_by_the_usual_rule():
+    """Two seeds of one suite are its own ensemble, not reruns of each other; a rerun
+    that reproduced its case exactly gives a width of 0, and the ranking then falls back
+    to its usual relative tie instead of ranking on any difference."""
+    from harness.report.ranking import TIE, rank_blocks
+
+    a = _record("ens", "a", 0.010, 5.0, amplitude=1e-6, seed=1)
+    b = _record("ens", "b", 0.014, 6.0, amplitude=1e-6, seed=2)
+    assert replicate_groups([a, b], [], "poiseuille") == {}
+    assert replicate_groups([a, b], [dict(a, suite="other", solver_wall_s=7.0)],
+                            "poiseuille").keys() == {"a", "b"}
+    recs = [_record("s", f"{m}{n}", e, 1.0 + i, model=m, n=n)
+            for i, (m, n, e) in enumerate([("VISC-01", 10, 0.04), ("VISC-01", 20, 0.010),
+                                           ("VISC-03", 10, 0.05),
+                                           ("VISC-03", 20, 0.010 * (1 + 0.5 * TIE))])]
+    for r in recs:
+        r["err_rel_l2_t0p1"] = r["err"]
+    same = dict(recs[1], suite="rerun", solver_wall_s=99.0, case_id="VISC-0120")
+    (row,) = rank_blocks(recs, "poiseuille", [same]).to_dict("records")
+    assert "widest range" in row["block"] and row["best"] == "VISC-01 ≈ VISC-03 (tied)"
+
+
+def test_the_rerun_suite_page_lists_the_runs_and_draws_them(tmp_path):
+    """harness report on the committed cavity_rerun records: the page has the reruns
+    table with each run's commit and the figure of every run's u(0.5, y)."""
+    from pathlib import Path
+
+    import pytest
+
+    from harness.cli import main
+
+    root = Path(__file__).resolve().parents[1]
+    if not (root / "reports" / "records" / "cavity_rerun").is_dir():
+        pytest.skip("no committed rerun records")
+    main(["report", str(root / "suites" / "cavity_rerun.toml"), "--store",
+          str(root / "reports" / "records"), "--reports", str(tmp_path)])
+    html = (tmp_path / "cavity_rerun" / "index.html").read_text()
+    assert "Reruns of these cases in other suites" in html
+    assert "cavity_rerun_spread: " in html and "commits" in html
+    assert list((tmp_path / "cavity_rerun").glob("fig_reruns_*.png"))

@@ -179,30 +179,33 @@ def test_cavity_verdict_does_not_rank_models_closer_than_the_measured_spread():
     assert (0.0175 - 0.0150) / 0.0175 < ERR_SPREAD < (0.0323 - 0.0150) / 0.0323
 
 
-def test_cavity_verdict_ranks_on_the_medians_of_reruns_where_they_exist():
-    """Err 0.0022 (VISC-01), 0.0100 (VISC-02), 0.0162 (VISC-04), 0.0300 (VISC-03) at
-    one n. VISC-01's case was rerun twice (0.0081, 0.0124; median 0.0081, range
-    0.0102) and VISC-04's once (0.0060; median 0.0111): VISC-02 and VISC-04 lie within
-    0.0102 of VISC-01's median and tie with it, VISC-03 (0.0219 above) does not.  One
-    run each, 15 % of the larger Err, would have ranked VISC-01 first alone."""
+def test_cavity_verdict_ranks_on_the_median_u_min_of_reruns_where_they_exist():
+    """Ghia's u_min -0.38289.  VISC-01's case ran three times (u_min -0.3807, -0.3748,
+    -0.3705: median -0.3748, Err 0.0081), VISC-04's twice on either side of Ghia's
+    (-0.3666, -0.3889: median -0.37775, Err 0.0051, a u_min range of 0.0223 where
+    their Err differ by only 0.0102); VISC-02 (-0.3729) and VISC-03 (-0.3528) once.
+    Ranked on the Err of the median u_min, VISC-04 first; VISC-01 and VISC-02 lie
+    within 0.0223 of it, VISC-03 (0.0249 above) does not.  On the campaign's single
+    runs and 15 % of the larger Err, VISC-01 (0.0022) alone would be best."""
     import pandas as pd
 
     from harness.report.cavity import GHIA_METRICS, _verdict
 
-    errs = {"VISC-01": 0.0022, "VISC-02": 0.0100, "VISC-04": 0.0162, "VISC-03": 0.0300}
-    g = pd.DataFrame([{"model": m, "n": 200, "case_id": f"c-{m}", "err_u_min": e,
-                       "ghia_u_rms": 0.01} for m, e in errs.items()])
-    runs = {"c-VISC-01": [("cavity", 0.0022), ("rerun", 0.0081), ("spread", 0.0124)],
-            "c-VISC-04": [("cavity", 0.0162), ("rerun", 0.0060)],
-            "c-VISC-02": [("cavity", 0.0100)], "c-VISC-03": [("cavity", 0.0300)]}
+    ref = -0.38289
+    u = {"VISC-01": [-0.3807, -0.3748, -0.3705], "VISC-04": [-0.3666, -0.3889],
+         "VISC-02": [-0.3729], "VISC-03": [-0.3528]}
+    g = pd.DataFrame([{"model": m, "n": 200, "case_id": f"c-{m}", "u_min": v[0],
+                       "ghia_u_min": ref, "err_u_min": abs(v[0] - ref), "ghia_u_rms": 0.01}
+                      for m, v in u.items()])
+    runs = {"u_min": {f"c-{m}": [(f"s{i}", x) for i, x in enumerate(v)] for m, v in u.items()}}
     text = " ".join(b["text"] for b in _verdict(g, False, GHIA_METRICS, 1000.0,
-                                                 runs=lambda metric: runs))
-    assert ("median Err over each case's runs: VISC-01 0.0081 (3 runs), VISC-02 0.0100 "
-            "(1 run), VISC-04 0.0111 (2 runs), VISC-03 0.0300 (1 run)") in text
-    assert "widest range of one case's runs here is 0.0102 (VISC-01: 3 runs" in text
-    assert "VISC-01, VISC-02 and VISC-04 differ by less than that" in text
+                                                 runs=lambda metric: runs[metric]))
+    assert ("Err of the median u_min over each case's runs: VISC-04 0.0051 (2 runs), "
+            "VISC-01 0.0081 (3 runs), VISC-02 0.0100 (1 run), VISC-03 0.0301 (1 run)") in text
+    assert "widest range of u_min over one case's runs here is 0.0223 (VISC-04: 2 runs" in text
+    assert "VISC-04, VISC-01 and VISC-02 differ by less than that" in text
     assert "(VISC-04) is among the tied" in text
-    # without the reruns, 15 % of the larger Err: nobody is tied
+    # without the reruns, 15 % of the larger Err: VISC-01 alone
     text = " ".join(b["text"] for b in _verdict(g, False, GHIA_METRICS, 1000.0))
     assert "best model by Err(u_min) is VISC-01: this differs from" in text
 

@@ -199,4 +199,4 @@ def test_a_case_s_reruns_set_the_tie_where_they_exist():
     (row,) = rank_blocks(recs, "patch", [rerun]).to_dict("records")
     assert row["best"] == "VISC-03 ≈ VISC-01 (tied)"
     assert row["ranking"] == "VISC-03 1.50e-02 < VISC-01 1.60e-02"
-    assert "medians over each case's runs" in row["block"]
+    assert "from all its case's runs" in row["block"]

@@ -123,42 +123,70 @@ def _names(models):
     return ", ".join(models[:-1]) + (" and " if len(models) > 1 else "") + models[-1]
 
 
+#: Err metrics as the distance of a signed value from a reference: with reruns, a
+#: model's Err is that of the median of its runs' u_min, and the tie width is the
+#: range of u_min over one case's runs (which bounds how far their Err can differ;
+#: two runs on either side of the reference have close Err but far-apart u_min)
+SIGNED = {"err_u_min": ("u_min", "ghia_u_min"), "err_u_min_of": ("u_min", "of_u_min")}
+
+
+def _fallback_ties(rank, key):
+    first = getattr(rank[0], key)
+    tied = [rank[0].model] + [r.model for r in rank[1:]
+                              if getattr(r, key) - first < ERR_SPREAD * getattr(r, key)]
+    why = "" if len(tied) < 2 else (
+        f"The Err of {_names(tied)} lie within {ERR_SPREAD:.0%} of the smallest here, "
+        "less than the spread of Err over round-off-sized changes of the start (suite "
+        "cavity_spread, measured at dx = 0.025 in the cavity only), so one run of each "
+        "does not rank them.")
+    return rank[0].model, tied, why, False
+
+
 def _ties(rank, key, runs):
     """(best model, the models not ranked against it, the sentences that say so or "",
     whether reruns were used).
 
-    Where a ranked case has reruns in other suites (:mod:`harness.replicates`), each
-    model's value is its median over its case's runs, and two models are tied when
-    their medians differ by less than the widest range of Err over one case's runs at
-    this resolution.  Elsewhere one run each, tied when they differ by less than
-    :data:`ERR_SPREAD` of the larger, the relative spread measured at dx = 0.025."""
-    width = R.tie_width([getattr(r, "case_id", None) for r in rank], runs)
+    ``runs(metric)``: {case_id: [(suite, value), ...]} over each case's runs, its own
+    first (:func:`harness.replicates.replicate_runs`).  Where a ranked case has reruns
+    in other suites, each model's Err is taken from the median of its runs (of u_min,
+    for the :data:`SIGNED` metrics) and two models are tied when their Err differ by
+    less than the widest range of one case's runs at this resolution, or by less than
+    :data:`ERR_SPREAD` of the larger, whichever is wider.  Elsewhere (and where a model
+    has several rows here, an ensemble of seeds) one run each and :data:`ERR_SPREAD`."""
+    models = [r.model for r in rank]
+    if runs is None or len(set(models)) < len(models):
+        return _fallback_ties(rank, key)
+    signed, ref_key = SIGNED.get(key, (key, None))
+    by_case = runs(signed)
+    width = R.tie_width([getattr(r, "case_id", None) for r in rank], by_case)
     if width is None:
-        first = getattr(rank[0], key)
-        tied = [r.model for r in rank if getattr(r, key) - first < ERR_SPREAD * getattr(r, key)]
-        why = "" if len(tied) < 2 else (
-            f"The Err of {_names(tied)} lie within {ERR_SPREAD:.0%} of the smallest here, "
-            "less than the spread of Err over round-off-sized changes of the start (suite "
-            "cavity_spread, measured at dx = 0.025 in the cavity only), so one run of each "
-            "does not rank them.")
-        return rank[0].model, tied, why, False
+        return _fallback_ties(rank, key)
     w, cid, k = width
     wide = next(r.model for r in rank if getattr(r, "case_id", None) == cid)
-    vals = [v for _, v in runs[cid]]
+    vals = [v for _, v in by_case[cid]]
     med = []
     for r in rank:
-        v = [x for _, x in runs.get(getattr(r, "case_id", None), [])] or [getattr(r, key)]
-        med.append((float(np.median(v)), r.model, len(v)))
-    med.sort()
-    tied = [m for x, m, _ in med if x - med[0][0] < w]
+        ref = getattr(r, ref_key, None) if ref_key else None
+        pooled = R.pooled_error(by_case, getattr(r, "case_id", None),
+                                None if ref_key is None else float("nan") if ref is None
+                                else float(ref))
+        med.append((*(pooled or (float(getattr(r, key)), 1)), r.model))
+    med = [(x, m, j) for x, j, m in sorted(med)]
+    first = med[0][0]
+    tied = [med[0][1]] + [m for x, m, _ in med[1:]
+                          if x - first < max(w, ERR_SPREAD * x)]
+    quantity = f"of {signed}" if ref_key else "of Err"
     listing = ", ".join(f"{m} {x:.4f} ({j} run{'s' if j > 1 else ''})" for x, m, j in med)
-    why = (f"With the reruns of these cases in other suites (the table below), the median "
-           f"Err over each case's runs: {listing}. The widest range of one case's runs here "
-           f"is {w:.4f} ({wide}: {k} runs, {min(vals):.4f} to {max(vals):.4f}); ")
+    why = (f"With the reruns of these cases in other suites (the table below), Err of the "
+           f"median {signed if ref_key else 'Err'} over each case's runs: {listing}. The "
+           f"widest range {quantity} over one case's runs here is {w:.4f} ({wide}: {k} runs, "
+           f"{min(vals):.4f} to {max(vals):.4f}); ")
     if len(tied) > 1:
-        why += (f"{_names(tied)} differ by less than that, so these runs do not rank them.")
+        why += (f"{_names(tied)} differ by less than that (or than {ERR_SPREAD:.0%} of the "
+                "larger), so these runs do not rank them.")
     else:
-        why += f"the others' medians lie further than that above {med[0][1]}'s."
+        why += (f"the others lie further than that above {med[0][1]}, a rough measure with "
+                f"{k} runs of one case, not a significance test.")
     return med[0][1], tied, why, True
 
 
@@ -204,10 +232,10 @@ def _verdict(g, cylinder, metrics, re=1000.0, runs=None) -> list[dict]:
              f" The paper's finest case is dx = 0.005 (n = 200); the finest here is "
              f"dx = {1 / n_max:g}, so this verdict is at a coarser resolution than the "
              "paper's.")
-    best, tied, why, reruns = _ties(rank, key, runs(key) if runs else {})
+    best, tied, why, reruns = _ties(rank, key, runs)
     if len(tied) > 1:
         lead = (f"Here the smallest Err(u_min) is {best}'s"
-                + (" (the median over its case's runs)" if reruns else "") + f". {why}")
+                + (" (from the median of its case's runs)" if reruns else "") + f". {why}")
         if re == 1000:
             lead += (" By this measure the paper's conclusion (VISC-04) is "
                      + ("among the tied, neither confirmed nor contradicted."
@@ -378,7 +406,8 @@ def _fig_reruns(g, groups, refs, cylinder, re, out_dir, tag):
         ok = np.isfinite(uu)
         of = (yu[ok], uu[ok], refs[-1].metadata["mesh"]["label"])
     for ax, case in zip(axes[0], cases):
-        runs = groups[case.case_id]
+        runs = [q for q in groups[case.case_id]
+                if q.get("line_u") is not None and q.get("u_min") is not None]
         colours = plt.cm.viridis(np.linspace(0, 0.85, len(runs)))
         for c, rec in zip(colours, runs):
             ax.plot(np.array(rec["line_u"], dtype=float), rec["line_y"], color=c, lw=1.3,
@@ -649,13 +678,15 @@ def _timing_notes(g) -> list[str]:
             for r in g.dropna(subset=["timing_note"]).itertuples()]
 
 
-def _reruns_block(g, metrics, runs):
+def _reruns_block(g, metrics, runs, groups=None):
     """A table of the section's cases that have reruns in other suites of the store
     (harness.replicates): each metric's value in each run, and its spread."""
     if runs is None or "case_id" not in g:
         return []
     rows = []
-    for key, label in metrics[:1] + [m for m in metrics if "rms" in m[0]]:
+    commits = {cid: ", ".join(str((q.get("provenance") or {}).get("git_commit") or "?")[:7]
+                              for q in runs_) for cid, runs_ in (groups or {}).items()}
+    for key, label in [("u_min", "u_min")] + metrics[:1] + [m for m in metrics if "rms" in m[0]]:
         by_case = runs(key)
         for r in g.sort_values(["n", "model"]).itertuples():
             vals = by_case.get(r.case_id, [])
@@ -664,6 +695,7 @@ def _reruns_block(g, metrics, runs):
             v = [x for _, x in vals]
             rows.append({"metric": label, "model": r.model, "dx": f"{1 / r.n:g}",
                          "runs (suite: value)": ", ".join(f"{su}: {x:.4g}" for su, x in vals),
+                         "commits": commits.get(r.case_id, ""),
                          "min": f"{min(v):.4g}", "median": f"{np.median(v):.4g}",
                          "max": f"{max(v):.4g}",
                          "(max - min) / median": f"{R.spread(v):.0%}"
@@ -675,9 +707,11 @@ def _reruns_block(g, metrics, runs):
                  "The same case (every field equal except the seed and a start moved by at "
                  f"most {R.ROUNDOFF_AMPLITUDE:g} dx) found in other folders of the store, "
                  "e.g. rerun with newer code or from a perturbed lattice; the first value "
-                 "is this suite's record. The spread says how far one run's number can be "
-                 "trusted; the verdict above ties models whose Err differ by less than the "
-                 "largest spread of Err at that resolution."]}]
+                 "is this suite's record, the commits are the runs' in the same order. "
+                 "The spread says how far one run's number can be trusted. At the "
+                 "resolution the verdict ranks, it takes each model's Err from the median "
+                 "u_min of its runs and ties models within the widest (absolute) range of "
+                 "u_min over one case's runs there."]}]
 
 
 def _flow_section(g, cylinder, re, out_dir, failed=(), extra=None, series_settings=(),
@@ -723,7 +757,7 @@ def _flow_section(g, cylinder, re, out_dir, failed=(), extra=None, series_settin
                 "; the records are the state at t_end, as in the paper (t = 40)."
                 if not met.all() else ".") )})
     blocks += _verdict(g, cylinder, metrics, re, runs)
-    blocks += _reruns_block(g, metrics, runs)
+    blocks += _reruns_block(g, metrics, runs, groups)
     if failed:
         blocks.append({"type": "verdict", "text": _failed_text(failed)})
     figs = (_fig_vectors(g, cylinder, out_dir, tag) + _fig_maps(g, refs, cylinder, out_dir, tag)

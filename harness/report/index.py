@@ -145,7 +145,10 @@ def _build_suite(name: str, store, reports_dir: Path, files: list[Path]) -> Suit
         entry.stale = len(all_records) - len(records)
         meta = suite_meta(suite)
         if suite.kind in USES_REPLICATES:
-            meta["replicates"] = find_replicates(store, suite.name, suite.kind, records)
+            try:
+                meta["replicates"] = find_replicates(store, suite.name, suite.kind, records)
+            except Exception as exc:  # a finding on the page, not a crash of the index
+                notes.append(f"reruns in other suites not read: {type(exc).__name__}: {exc}")
         entry.suite_file = str(files[0])
         try:
             entry.gates = evaluate_suite(suite, records) if records else []

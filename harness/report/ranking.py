@@ -23,7 +23,7 @@ from __future__ import annotations
 import pandas as pd
 
 from ..analysis import fit_order
-from ..replicates import replicate_runs, tie_width
+from ..replicates import pooled_error, replicate_runs, tie_width
 from .common import (fixed_per_n, fmt_param, rank_n, series_blocks, values_along_n,
                      varied_params)
 
@@ -80,7 +80,8 @@ def rank_at(g: pd.DataFrame, metric: str, width: float | None = None):
     if width is None:
         tied = [m for m, v in zip(at["model"], at[metric]) if v <= best + TIE * abs(best)]
     else:
-        tied = [m for m, v in zip(at["model"], at[metric]) if v - best < width or v == best]
+        tol = max(width, TIE * abs(best))
+        tied = [m for m, v in zip(at["model"], at[metric]) if v - best < tol or v == best]
     missing = sorted(set(g["model"]) - set(at["model"]))
     return int(n), at, tied, missing
 
@@ -162,25 +163,32 @@ def rank_blocks(records, kind: str | None = None, replicates=None) -> pd.DataFra
         agg |= {c: "first" for c in series}
         per = g.groupby(["model", "n"], as_index=False).agg(agg)
         width = None
+        single = per
         if replicates and "case_id" in g and ("seed" not in g or g["seed"].nunique() <= 1):
-            # reruns of the ranked cases in other suites: each model's median over its
-            # case's runs, tied within the widest range of one case's runs
-            runs = replicate_runs(ok, replicates, kind, metric)
+            # reruns of the ranked cases in other suites: each model's error from all
+            # its case's runs, tied within the widest range of one case's runs (the
+            # cavity page's rule, harness.report.cavity._ties)
+            from .cavity import SIGNED
+
+            signed, ref_key = SIGNED.get(metric, (metric, None))
+            runs = replicate_runs(ok, replicates, kind, signed)
             n_at, _ = rank_n(per, metric)
             here = g[g["n"] == n_at]
             found = tie_width(here["case_id"], runs)
             if found:
                 width = found[0]
                 per = per.copy()
-                for model, cid in zip(here["model"], here["case_id"]):
-                    vals = [v for _, v in runs.get(cid, [])]
-                    if vals:
-                        row = (per["model"] == model) & (per["n"] == n_at)
-                        per.loc[row, metric] = float(pd.Series(vals).median())
+                for r in here.itertuples():
+                    ref = getattr(r, ref_key, None) if ref_key else None
+                    pooled = pooled_error(runs, r.case_id, None if ref_key is None else
+                                          float("nan") if ref is None else float(ref))
+                    if pooled:
+                        row = (per["model"] == r.model) & (per["n"] == n_at)
+                        per.loc[row, metric] = pooled[0]
         n, at, tied, missing = rank_at(per, metric, width)
         if at["model"].nunique() < 2:
             continue
-        same = per
+        same = single  # orders from the single runs, not mixed with the pooled value
         for c in _switches(per, series):
             same = same[same[c].map(repr) == at[c].map(repr).iloc[0]]
         orders = []
@@ -195,8 +203,9 @@ def rank_blocks(records, kind: str | None = None, replicates=None) -> pd.DataFra
             ratio = f"{best_cost / float(at[cost[0]].min()):.2f} ({cost[1]})"
         name = block or "all cases"
         if width is not None:
-            name += (f" (at n = {n}: medians over each case's runs with its reruns in other "
-                     f"suites, tied within {width:.3g}, the widest range of one case's runs)")
+            name += (f" (at n = {n}: each model's error from all its case's runs, with its "
+                     f"reruns in other suites; tied within {width:.3g}, the widest range of "
+                     "one case's runs, or within the usual tie; orders from single runs)")
         if series:
             name += f" (along the series: {_series_text(g, series)})"
         rows.append({"block": name, "n": n, "metric": label,
