@@ -205,9 +205,12 @@ def test_cavity_verdict_ranks_on_the_median_u_min_of_reruns_where_they_exist():
     assert "widest range of u_min over one case's runs here is 0.0223 (VISC-04: 2 runs" in text
     assert "VISC-04, VISC-01 and VISC-02 differ by less than that" in text
     assert "(VISC-04) is among the tied" in text
+    # the single-run order is labelled as such, so it does not read as the verdict
+    assert "u_min,Ghia|, this suite's one run of each case: VISC-01 (0.0022) <" in text
     # without the reruns, 15 % of the larger Err: VISC-01 alone
     text = " ".join(b["text"] for b in _verdict(g, False, GHIA_METRICS, 1000.0))
     assert "best model by Err(u_min) is VISC-01: this differs from" in text
+    assert "one run of each case" not in text
 
 
 def test_cavity_verdict_reports_a_partly_finished_finer_resolution():

@@ -201,11 +201,13 @@ def _verdict(g, cylinder, metrics, re=1000.0, runs=None) -> list[dict]:
     rank = _ranking(g, key, n_max)
     if not rank:
         return blocks
-    best = rank[0].model
     order = " < ".join(f"{r.model} ({getattr(r, key):.4f})" for r in rank)
     where = ("the finest resolution with every model's result" if complete
              else "the finest resolution with the most models' results")
-    text = f"At {where} (n = {n_max}, dx = {1 / n_max:g}), by {label}: {order}."
+    best, tied, why, reruns = _ties(rank, key, runs)
+    # with reruns the single-run order below is not the verdict's: say whose runs it is
+    one_run = ", this suite's one run of each case" if reruns else ""
+    text = f"At {where} (n = {n_max}, dx = {1 / n_max:g}), by {label}{one_run}: {order}."
     rms, rms_label = next(m for m in metrics if "rms" in m[0])
     if rms in g:
         r2 = _ranking(g, rms, n_max)
@@ -232,7 +234,6 @@ def _verdict(g, cylinder, metrics, re=1000.0, runs=None) -> list[dict]:
              f" The paper's finest case is dx = 0.005 (n = 200); the finest here is "
              f"dx = {1 / n_max:g}, so this verdict is at a coarser resolution than the "
              "paper's.")
-    best, tied, why, reruns = _ties(rank, key, runs)
     if len(tied) > 1:
         lead = (f"Here the smallest Err(u_min) is {best}'s"
                 + (" (from the median of its case's runs)" if reruns else "") + f". {why}")
