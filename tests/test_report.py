@@ -394,3 +394,30 @@ def test_the_cylinder_maps_fill_only_the_grid_points_next_to_the_fluid():
         assert nbrs and out[i, j] == pytest.approx(np.mean(nbrs), rel=1e-12)
     # a grid without NaN comes back unchanged
     assert np.array_equal(_reach_the_body(s), s)
+
+
+def test_cylinder_verdict_pools_reruns_against_openfoams_u_min():
+    """The cylinder ranks by Err against OpenFOAM (err_u_min_of): with reruns, the
+    median is taken of u_min and compared with of_u_min, not with Ghia's.  Reference
+    -0.31356 (OpenFOAM 4 x 128^2).  VISC-02's case ran twice (-0.3085, -0.3300: median
+    -0.31925, Err 0.0057, range 0.0215); VISC-04 once (-0.3074, Err 0.0062);
+    VISC-01 once (-0.3306, Err 0.0170).  VISC-04 and VISC-01 lie within 0.0215 of
+    VISC-02, so nothing is ranked; on the single runs VISC-02 (0.0051) leads VISC-04
+    (0.0062) by more than 15 % of the larger, so VISC-02 alone is best."""
+    import pandas as pd
+
+    from harness.report.cavity import OF_METRICS, _verdict
+
+    ref = -0.31356
+    u = {"VISC-02": [-0.3085, -0.3300], "VISC-04": [-0.3074], "VISC-01": [-0.3306]}
+    g = pd.DataFrame([{"model": m, "n": 200, "case_id": f"c-{m}", "u_min": v[0],
+                       "of_u_min": ref, "err_u_min_of": abs(v[0] - ref), "of_u_rms": 0.01}
+                      for m, v in u.items()])
+    runs = {"u_min": {f"c-{m}": [(f"s{i}", x) for i, x in enumerate(v)] for m, v in u.items()}}
+    text = " ".join(b["text"] for b in _verdict(g, True, OF_METRICS, 1000.0,
+                                                 runs=lambda metric: runs[metric]))
+    assert "median u_min over each case's runs: VISC-02 0.0057 (2 runs), VISC-04 0.0062" in text
+    assert "widest range of u_min over one case's runs here is 0.0215 (VISC-02" in text
+    assert "VISC-02, VISC-04 and VISC-01 differ by less than that" in text
+    text = " ".join(b["text"] for b in _verdict(g, True, OF_METRICS, 1000.0))
+    assert "Here the best model by Err(u_min) is VISC-02: this differs from" in text
