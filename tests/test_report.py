@@ -421,3 +421,21 @@ def test_cylinder_verdict_pools_reruns_against_openfoams_u_min():
     assert "VISC-02, VISC-04 and VISC-01 differ by less than that" in text
     text = " ".join(b["text"] for b in _verdict(g, True, OF_METRICS, 1000.0))
     assert "Here the best model by Err(u_min) is VISC-02: this differs from" in text
+
+
+def test_a_suite_of_one_model_ranks_nothing_even_with_reruns():
+    """A rerun suite part-way (one model done) has nothing to rank against: the
+    verdict must not call its model best or set it against the paper's VISC-04."""
+    import pandas as pd
+
+    from harness.report.cavity import OF_METRICS, _verdict
+
+    ref = -0.31356
+    g = pd.DataFrame([{"model": "VISC-02", "n": 200, "case_id": "c", "u_min": -0.3121,
+                       "of_u_min": ref, "err_u_min_of": abs(-0.3121 - ref), "of_u_rms": 0.004}])
+    runs = {"u_min": {"c": [("cylinder_rerun", -0.3121), ("cylinder", -0.3085)]}}
+    for r in (None, lambda metric: runs[metric]):
+        text = " ".join(b["text"] for b in _verdict(g, True, OF_METRICS, 1000.0, runs=r))
+        assert "Only VISC-02 has a result at this resolution in this suite" in text
+        assert "best model" not in text and "differs from" not in text
+        assert ("listed below" in text) == (r is not None)

@@ -234,7 +234,13 @@ def _verdict(g, cylinder, metrics, re=1000.0, runs=None) -> list[dict]:
              f" The paper's finest case is dx = 0.005 (n = 200); the finest here is "
              f"dx = {1 / n_max:g}, so this verdict is at a coarser resolution than the "
              "paper's.")
-    if len(tied) > 1:
+    if len({r.model for r in rank}) < 2:
+        # a suite of one model (a rerun suite part-way): nothing to rank against
+        lead = (f"Only {best} has a result at this resolution in this suite, so no "
+                "models are ranked here" + (" (the paper's conclusion is VISC-04)"
+                                            if re == 1000 else "") + "."
+                + (" Its case's runs in other suites are listed below." if reruns else ""))
+    elif len(tied) > 1:
         lead = (f"Here the smallest Err(u_min) is {best}'s"
                 + (" (from the median of its case's runs)" if reruns else "") + f". {why}")
         if re == 1000:
