@@ -156,6 +156,25 @@ def pooled_error(runs: dict, case_id, ref=None):
     return abs(float(np.median(vals)) - float(ref)), len(vals)
 
 
+#: Err metrics as the distance of a signed value from a reference: with reruns, a
+#: model's Err is that of the median of its runs' u_min, and the tie width is the
+#: range of u_min over one case's runs (which bounds how far their Err can differ;
+#: two runs on either side of the reference have close Err but far-apart u_min)
+SIGNED = {"err_u_min": ("u_min", "ghia_u_min"), "err_u_min_of": ("u_min", "of_u_min")}
+
+
+def case_error(runs: dict, row, metric: str):
+    """:func:`pooled_error` of the case of ``row`` (a record row with ``case_id`` and,
+    for the :data:`SIGNED` metrics, their reference) for ``metric``; ``runs`` holds the
+    runs of :data:`SIGNED`'s signed value where ``metric`` has one."""
+    case_id = getattr(row, "case_id", None)
+    ref_key = SIGNED.get(metric, (metric, None))[1]
+    if ref_key is None:
+        return pooled_error(runs, case_id)
+    ref = getattr(row, ref_key, None)
+    return pooled_error(runs, case_id, float("nan") if ref is None else float(ref))
+
+
 def spread(values) -> float | None:
     """(max - min) / median of ``values``; None below two values or a median <= 0."""
     v = np.asarray(list(values), dtype=float)
@@ -164,6 +183,6 @@ def spread(values) -> float | None:
     return float((v.max() - v.min()) / np.median(v))
 
 
-__all__ = ["FREE_FIELDS", "ROUNDOFF_AMPLITUDE", "find_replicates", "pooled_error",
-           "replicate_key",
-           "replicate_groups", "replicate_runs", "spread", "tie_width"]
+__all__ = ["FREE_FIELDS", "ROUNDOFF_AMPLITUDE", "SIGNED", "case_error", "find_replicates",
+           "pooled_error", "replicate_groups", "replicate_key", "replicate_runs", "spread",
+           "tie_width"]

@@ -123,11 +123,7 @@ def _names(models):
     return ", ".join(models[:-1]) + (" and " if len(models) > 1 else "") + models[-1]
 
 
-#: Err metrics as the distance of a signed value from a reference: with reruns, a
-#: model's Err is that of the median of its runs' u_min, and the tie width is the
-#: range of u_min over one case's runs (which bounds how far their Err can differ;
-#: two runs on either side of the reference have close Err but far-apart u_min)
-SIGNED = {"err_u_min": ("u_min", "ghia_u_min"), "err_u_min_of": ("u_min", "of_u_min")}
+SIGNED = R.SIGNED
 
 
 def _fallback_ties(rank, key):
@@ -166,10 +162,7 @@ def _ties(rank, key, runs):
     vals = [v for _, v in by_case[cid]]
     med = []
     for r in rank:
-        ref = getattr(r, ref_key, None) if ref_key else None
-        pooled = R.pooled_error(by_case, getattr(r, "case_id", None),
-                                None if ref_key is None else float("nan") if ref is None
-                                else float(ref))
+        pooled = R.case_error(by_case, r, key)
         med.append((*(pooled or (float(getattr(r, key)), 1)), r.model))
     med = [(x, m, j) for x, j, m in sorted(med)]
     first = med[0][0]

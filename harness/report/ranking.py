@@ -23,7 +23,7 @@ from __future__ import annotations
 import pandas as pd
 
 from ..analysis import fit_order
-from ..replicates import pooled_error, replicate_runs, tie_width
+from ..replicates import SIGNED, case_error, replicate_runs, tie_width
 from .common import (fixed_per_n, fmt_param, rank_n, series_blocks, values_along_n,
                      varied_params)
 
@@ -168,9 +168,7 @@ def rank_blocks(records, kind: str | None = None, replicates=None) -> pd.DataFra
             # reruns of the ranked cases in other suites: each model's error from all
             # its case's runs, tied within the widest range of one case's runs (the
             # cavity page's rule, harness.report.cavity._ties)
-            from .cavity import SIGNED
-
-            signed, ref_key = SIGNED.get(metric, (metric, None))
+            signed = SIGNED.get(metric, (metric, None))[0]
             runs = replicate_runs(ok, replicates, kind, signed)
             n_at, _ = rank_n(per, metric)
             here = g[g["n"] == n_at]
@@ -179,9 +177,7 @@ def rank_blocks(records, kind: str | None = None, replicates=None) -> pd.DataFra
                 width = found[0]
                 per = per.copy()
                 for r in here.itertuples():
-                    ref = getattr(r, ref_key, None) if ref_key else None
-                    pooled = pooled_error(runs, r.case_id, None if ref_key is None else
-                                          float("nan") if ref is None else float(ref))
+                    pooled = case_error(runs, r, metric)
                     if pooled:
                         row = (per["model"] == r.model) & (per["n"] == n_at)
                         per.loc[row, metric] = pooled[0]
